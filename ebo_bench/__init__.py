@@ -1,0 +1,11 @@
+"""ebo-bench: a benchmark suite for uncertainty-aware RL built on Epistemic Bellman Operators.
+
+Importing ``ebo_bench`` registers the ``ebo_bench/<GymnaxId>`` Gymnasium ids (the task
+modules themselves load only when an env is made).
+"""
+
+from envs.registry import register_all as _register_all
+
+__version__ = "0.1.0"
+
+_register_all()

@@ -1,0 +1,39 @@
+"""The ``ebo-bench`` command. Each subcommand lives in its own module, imported only when run,
+and provides ``add_arguments(parser)`` and ``run(args) -> int``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "envs": ("ebo_bench.env_listing", "list every registered task and its spaces"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from ebo_bench import __version__
+
+    parser = argparse.ArgumentParser(prog="ebo-bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"ebo-bench {__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        sub = commands.add_parser(name, help=help_text, description=help_text)
+        sub.set_defaults(_module=module)
+        importlib.import_module(module).add_arguments(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    return int(importlib.import_module(args._module).run(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,379 @@
+"""The task kernel and its two Gymnasium faces.
+
+A task is written once, as a batched kernel over numpy arrays (see ``Task``). The state is a
+frozen dataclass of arrays with a leading batch axis whose fields carry Gymnax's ``EnvState``
+names, so a state recorded from Gymnax loads straight into the port. ``TaskEnv`` (a
+``gymnasium.Env``, batch of one) and ``TaskVectorEnv`` (a natively batched
+``gymnasium.vector.VectorEnv``) wrap any kernel; neither loops over the envs of a batch.
+
+Gymnax's step, which both faces follow:
+
+1. ``state', reward, terminated = step(state, action, noise)``; ``time`` counts transitions.
+2. ``truncated = state'.time >= max_steps_in_episode`` (both flags can be True at once).
+3. Same-step autoreset: where ``terminated | truncated`` the returned state and observation
+   are the next episode's; the true successor observation is in ``info["final_obs"]``.
+
+``gymnax_compat="0.0.x"`` reports the Gymnax 0.0.x flags instead: ``terminated`` is the old
+``done`` (natural end *or* time limit) and ``truncated`` is always False, so an agent that
+bootstraps on truncation treats time limits as terminal, as the paper's agents did. Tasks
+whose rules changed between versions read ``self.gymnax_compat`` too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from envs.random import BatchRandom
+
+GYMNAX_VERSIONS = ("1.0.1", "0.0.x")
+
+
+# --------------------------------------------------------------------------------------
+# State helpers: pure functions over frozen dataclasses of batched arrays.
+
+
+def replace_rows(state: Any, index: np.ndarray, rows: Any) -> Any:
+    """A copy of ``state`` whose batch rows ``index`` are taken from ``rows``."""
+    updates = {}
+    for field in dataclasses.fields(state):
+        column = getattr(state, field.name).copy()
+        column[index] = getattr(rows, field.name)
+        updates[field.name] = column
+    return dataclasses.replace(state, **updates)
+
+
+def take_rows(state: Any, index: np.ndarray) -> Any:
+    """The batch rows ``index`` of ``state``."""
+    return dataclasses.replace(
+        state, **{f.name: getattr(state, f.name)[index] for f in dataclasses.fields(state)}
+    )
+
+
+def batch_size(state: Any) -> int:
+    return len(getattr(state, dataclasses.fields(state)[0].name))
+
+
+# --------------------------------------------------------------------------------------
+# The kernel.
+
+
+class Task:
+    """A Gymnax task as a batched kernel. Subclasses set the class attributes and define
+    ``reset``, ``step`` and ``observe`` (and ``sample_noise`` when the step is random).
+
+    Constructor keyword arguments are the fields of ``Params`` (a dataclass whose defaults are
+    Gymnax's) plus ``gymnax_compat``; anything else is a ``ValueError``.
+    """
+
+    gymnax_id: ClassVar[str]
+    Params: ClassVar[type]
+    State: ClassVar[type]
+    num_actions: ClassVar[int]
+    observation_shape: ClassVar[tuple[int, ...]]
+    observation_dtype: ClassVar[type] = np.float32
+    observation_low: ClassVar[float] = -np.inf
+    observation_high: ClassVar[float] = np.inf
+    reward_dtype: ClassVar[type] = np.float32
+    # True when neither reset nor step draws randomness (the seed changes nothing).
+    deterministic: ClassVar[bool] = False
+
+    def __init__(self, gymnax_compat: str = "1.0.1", **params: Any):
+        if gymnax_compat not in GYMNAX_VERSIONS:
+            raise ValueError(
+                f"gymnax_compat={gymnax_compat!r} is not one of {GYMNAX_VERSIONS}"
+            )
+        valid = [f.name for f in dataclasses.fields(self.Params)]
+        unknown = sorted(set(params) - set(valid))
+        if unknown:
+            raise ValueError(
+                f"{self.gymnax_id}: unknown parameter(s) {unknown}; valid parameters are "
+                f"{valid + ['gymnax_compat']}"
+            )
+        self.gymnax_compat = gymnax_compat
+        self.params = self.Params(**params)
+        self.check_params()
+
+    # ---- to override ------------------------------------------------------------------
+
+    def check_params(self) -> None:
+        """Raise ``ValueError`` for a parameter outside its valid range."""
+        steps = getattr(self.params, "max_steps_in_episode", 1)
+        require_positive(self.gymnax_id, "max_steps_in_episode", steps)
+
+    def reset(self, rng: BatchRandom) -> Any:
+        """Initial states for the ``rng.num_envs`` envs that ``rng`` covers."""
+        raise NotImplementedError
+
+    def sample_noise(self, rng: BatchRandom) -> Any:
+        """Every random draw one step needs, as a dataclass of arrays (None: deterministic).
+        Tests inject Gymnax's own draws here."""
+        return None
+
+    def step(self, state: Any, action: np.ndarray, noise: Any) -> tuple[Any, np.ndarray, np.ndarray]:
+        """``(next_state, reward, terminated)`` of one transition per env."""
+        raise NotImplementedError
+
+    def observe(self, state: Any) -> np.ndarray:
+        """Observations, shape ``(batch, *observation_shape)``."""
+        raise NotImplementedError
+
+    def on_autoreset(self, final_state: Any, reset_state: Any) -> Any:
+        """What a reset state keeps from the episode that just ended (DeepSea's counters)."""
+        return reset_state
+
+    # ---- shared -----------------------------------------------------------------------
+
+    @property
+    def max_steps_in_episode(self) -> int:
+        return int(self.params.max_steps_in_episode)
+
+    def truncated(self, state: Any) -> np.ndarray:
+        return np.asarray(state.time >= self.params.max_steps_in_episode)
+
+    def flags(self, terminated: np.ndarray, truncated: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (terminated, truncated) pair reported under the Gymnax semantics in force."""
+        if self.gymnax_compat == "0.0.x":
+            return terminated | truncated, np.zeros_like(truncated)
+        return terminated, truncated
+
+    def observation_space(self) -> gym.spaces.Box:
+        return gym.spaces.Box(
+            low=self.observation_low,
+            high=self.observation_high,
+            shape=self.observation_shape,
+            dtype=self.observation_dtype,
+        )
+
+    def action_space(self) -> gym.spaces.Discrete:
+        return gym.spaces.Discrete(self.num_actions)
+
+    def check_actions(self, actions: Any, num_envs: int) -> np.ndarray:
+        """Actions as an int64 array of shape ``(num_envs,)``, or a ``ValueError``."""
+        array = np.asarray(actions)
+        if array.shape != (num_envs,):
+            raise ValueError(
+                f"{self.gymnax_id}: actions must have shape ({num_envs},), got shape {array.shape}"
+            )
+        if not np.issubdtype(array.dtype, np.integer):
+            raise ValueError(
+                f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
+                f"got dtype {array.dtype}"
+            )
+        bad = (array < 0) | (array >= self.num_actions)
+        if bad.any():
+            where = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"{self.gymnax_id}: action {array[where]} (env {where}) is outside the action "
+                f"space; valid actions are 0..{self.num_actions - 1}"
+            )
+        return array.astype(np.int64, copy=False)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "id": f"ebo_bench/{self.gymnax_id}",
+            "observation_shape": self.observation_shape,
+            "observation_dtype": np.dtype(self.observation_dtype).name,
+            "num_actions": self.num_actions,
+            "max_steps_in_episode": self.max_steps_in_episode,
+            "gymnax_compat": self.gymnax_compat,
+        }
+
+
+def require_positive(task_id: str, name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0:
+        raise ValueError(f"{task_id}: {name} must be a positive number, got {value!r}")
+
+
+def require_probability(task_id: str, name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not 0 <= value <= 1:
+        raise ValueError(f"{task_id}: {name} must be a probability in [0, 1], got {value!r}")
+
+
+def load_task(task: Task | type[Task] | str, kwargs: dict[str, Any]) -> Task:
+    """A task instance from an instance, a class, or a ``"module:Class"`` path."""
+    if isinstance(task, str):
+        module, _, name = task.partition(":")
+        task = getattr(importlib.import_module(module), name)
+    if isinstance(task, type):
+        return task(**kwargs)
+    if kwargs:
+        raise ValueError(f"parameters {sorted(kwargs)} given with an already built task")
+    return task
+
+
+def _seed_from(generator: np.random.Generator) -> int:
+    return int(generator.integers(0, 2**63 - 1))
+
+
+# --------------------------------------------------------------------------------------
+# The two Gymnasium faces.
+
+
+class TaskEnv(gym.Env):
+    """One env of a task as a ``gymnasium.Env``. The episode ends on ``terminated`` or
+    ``truncated`` (the time limit is part of the task, as in Gymnax); call ``reset`` then.
+
+    Env 0 of a ``TaskVectorEnv`` reset with the same seed follows the same trajectory.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+
+    def __init__(self, task: Task | type[Task] | str, render_mode: str | None = None, **kwargs: Any):
+        if render_mode is not None:
+            raise ValueError(f"render_mode={render_mode!r}: no render modes are available")
+        self.task = load_task(task, kwargs)
+        self.observation_space = self.task.observation_space()
+        self.action_space = self.task.action_space()
+        self._random: BatchRandom | None = None
+        self._state: Any = None
+        self._ended = True
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None or self._random is None:
+            self._random = BatchRandom(seed if seed is not None else _seed_from(self.np_random), 1)
+        self._state = self.task.reset(self._random)
+        self._ended = False
+        return self.task.observe(self._state)[0], {}
+
+    def step(self, action: Any):
+        if self._state is None:
+            raise RuntimeError(f"{self.task.gymnax_id}: call reset() before step()")
+        if self._ended:
+            raise RuntimeError(f"{self.task.gymnax_id}: the episode has ended; call reset()")
+        if isinstance(action, np.ndarray) and action.shape != ():
+            raise ValueError(f"{self.task.gymnax_id}: action must be a scalar, got shape {action.shape}")
+        actions = self.task.check_actions(np.asarray(action).reshape(1), 1)
+        noise = self.task.sample_noise(self._random)
+        self._state, reward, terminated = self.task.step(self._state, actions, noise)
+        truncated = self.task.truncated(self._state)
+        terminated, truncated = self.task.flags(terminated, truncated)
+        self._ended = bool(terminated[0] or truncated[0])
+        obs = self.task.observe(self._state)[0]
+        return obs, reward[0], bool(terminated[0]), bool(truncated[0]), {}
+
+    @property
+    def state(self) -> Any:
+        """The kernel state (batch of one)."""
+        return self._state
+
+
+class TaskVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` envs of a task stepped together as array operations.
+
+    ``autoreset_mode``: ``SAME_STEP`` (default, as Gymnax: the step that ends an episode
+    returns the next episode's first observation and puts the successor in
+    ``info["final_obs"]``, an array of shape ``(num_envs, *obs_shape)`` valid where
+    ``info["_final_obs"]``), ``NEXT_STEP`` (Gymnasium's default: the step after the end
+    resets, ignoring its action, with reward 0 and both flags False) or ``DISABLED`` (reset
+    ended envs with ``reset(options={"reset_mask": mask})``).
+    """
+
+    def __init__(
+        self,
+        task: Task | type[Task] | str,
+        num_envs: int = 1,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode={render_mode!r}: no render modes are available")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            valid = [m.value for m in AutoresetMode]
+            raise ValueError(f"autoreset_mode={autoreset_mode!r} is not one of {valid}") from None
+        self.task = load_task(task, kwargs)
+        self.num_envs = int(num_envs)
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {"autoreset_mode": autoreset_mode, "render_modes": []}
+        self.single_observation_space = self.task.observation_space()
+        self.single_action_space = self.task.action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._random: BatchRandom | None = None
+        self._state: Any = None
+        self._ended = np.zeros(self.num_envs, dtype=bool)
+
+    @property
+    def state(self) -> Any:
+        """The kernel state, batched over the envs."""
+        return self._state
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        mask = None if options is None else options.get("reset_mask")
+        if seed is not None or self._random is None:
+            self._random = BatchRandom(seed if seed is not None else _seed_from(self.np_random), self.num_envs)
+        if mask is None or self._state is None:
+            self._state = self.task.reset(self._random)
+            self._ended[:] = False
+            return self.task.observe(self._state), {}
+        mask = np.asarray(mask)
+        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
+            raise ValueError(
+                f"options['reset_mask'] must be a bool array of shape ({self.num_envs},) with at "
+                f"least one True, got {mask!r}"
+            )
+        index = np.flatnonzero(mask)
+        self._state = replace_rows(self._state, index, self.task.reset(self._random.subset(index)))
+        self._ended[index] = False
+        return self.task.observe(self._state), {}
+
+    def step(self, actions: Any):
+        if self._state is None:
+            raise RuntimeError(f"{self.task.gymnax_id}: call reset() before step()")
+        task = self.task
+        actions = task.check_actions(actions, self.num_envs)
+        restart = None
+        if self._ended.any():
+            if self.autoreset_mode == AutoresetMode.DISABLED:
+                raise ValueError(
+                    f"envs {np.flatnonzero(self._ended).tolist()} have ended and autoreset is "
+                    "disabled; reset them with reset(options={'reset_mask': mask})"
+                )
+            # NEXT_STEP: these envs reset now; stepping their fresh state keeps step() valid
+            # everywhere, and their outputs are overwritten below.
+            restart = np.flatnonzero(self._ended)
+            fresh = task.on_autoreset(take_rows(self._state, restart), task.reset(self._random.subset(restart)))
+            self._state = replace_rows(self._state, restart, fresh)
+
+        noise = task.sample_noise(self._random)
+        state, reward, terminated = task.step(self._state, actions, noise)
+        truncated = task.truncated(state)
+        obs = task.observe(state)
+        done = terminated | truncated
+        terminated, truncated = task.flags(terminated, truncated)
+        info: dict[str, Any] = {}
+
+        if restart is not None:
+            state = replace_rows(state, restart, fresh)
+            obs[restart] = task.observe(fresh)
+            reward[restart] = 0
+            terminated[restart] = False
+            truncated[restart] = False
+            done[restart] = False
+
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            ended = np.flatnonzero(done)
+            info["final_obs"] = obs
+            info["_final_obs"] = done
+            fresh = task.on_autoreset(take_rows(state, ended), task.reset(self._random.subset(ended)))
+            state = replace_rows(state, ended, fresh)
+            obs = obs.copy()
+            obs[ended] = task.observe(fresh)
+            self._ended[:] = False
+        else:
+            self._ended = done
+        self._state = state
+        return obs, reward, terminated, truncated, info

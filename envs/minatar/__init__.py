@@ -1,0 +1,1 @@
+"""Gymnax's minatar tasks."""

@@ -1,0 +1,1 @@
+"""Gymnax's misc tasks."""

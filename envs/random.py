@@ -1,0 +1,102 @@
+"""Counter-based random numbers for batched environments.
+
+Every sub-environment ``i`` of a batch owns a key derived from ``(seed, i)`` and a counter
+that advances only when *that* sub-environment draws. A draw is a pure hash of
+``(key, counter, position)``, so env ``i``'s stream never depends on the batch size, on the
+other envs, or on when they terminate: env 3 of a batch of 1024 replays exactly what env 3
+of a batch of 4 (or a single ``gymnasium.Env`` seeded with the same seed, for env 0) sees.
+All of it is vectorised over the batch; there is no Python loop over envs.
+
+The hash is SplitMix64's output function (Steele, Lea, Flood 2014), applied to
+``key + golden * (counter * 2**16 + position)``, which is how SplitMix64 itself walks its
+state; its statistical quality is ample for environment noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_MAX_PER_DRAW = 1 << 16
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64 finaliser on a uint64 array (wrapping arithmetic)."""
+    x = np.asarray(x, dtype=np.uint64)
+    x = (x ^ (x >> np.uint64(30))) * _M1
+    x = (x ^ (x >> np.uint64(27))) * _M2
+    return x ^ (x >> np.uint64(31))
+
+
+def env_keys(seed: int, num_envs: int) -> np.ndarray:
+    """The per-env keys of a batch: key_i = mix(mix(seed) + golden * (i + 1))."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    base = mix64(np.array([int(seed) % (1 << 64)], dtype=np.uint64))
+    index = np.arange(1, num_envs + 1, dtype=np.uint64)
+    return mix64(base + _GOLDEN * index)
+
+
+class BatchRandom:
+    """Random draws for a batch of envs, or for a subset of one (see :meth:`subset`).
+
+    Each method returns an array with a leading axis over the envs it covers and advances
+    those envs' counters by one.
+    """
+
+    def __init__(self, seed: int, num_envs: int):
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self._keys = env_keys(seed, num_envs)
+        self._counters = np.zeros(num_envs, dtype=np.uint64)
+        self._index: np.ndarray | None = None
+
+    @property
+    def num_envs(self) -> int:
+        return len(self._keys) if self._index is None else len(self._index)
+
+    def subset(self, index: np.ndarray) -> BatchRandom:
+        """A view on the envs ``index`` that shares (and advances) their counters."""
+        view = BatchRandom.__new__(BatchRandom)
+        view._keys, view._counters = self._keys, self._counters
+        base = np.arange(len(self._keys)) if self._index is None else self._index
+        view._index = base[np.asarray(index)]
+        return view
+
+    def bits(self, size: tuple[int, ...] = ()) -> np.ndarray:
+        """Uniform uint64 words of shape ``(num_envs, *size)``."""
+        count = int(np.prod(size, dtype=np.int64))
+        if count > _MAX_PER_DRAW:
+            raise ValueError(f"at most {_MAX_PER_DRAW} numbers per env per draw, asked for {count}")
+        if self._index is None:
+            keys, counters = self._keys, self._counters.copy()
+            self._counters += np.uint64(1)
+        else:
+            keys, counters = self._keys[self._index], self._counters[self._index]
+            self._counters[self._index] = counters + np.uint64(1)
+        position = np.arange(count, dtype=np.uint64)
+        x = keys[:, None] + _GOLDEN * (counters[:, None] * np.uint64(_MAX_PER_DRAW) + position)
+        return mix64(x).reshape((len(keys), *size))
+
+    def uniform(self, size: tuple[int, ...] = (), low: float = 0.0, high: float = 1.0) -> np.ndarray:
+        """Float64 uniform on [low, high), shape ``(num_envs, *size)``."""
+        u = (self.bits(size) >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
+        return low + (high - low) * u
+
+    def normal(self, size: tuple[int, ...] = (), loc: float = 0.0, scale: float = 1.0) -> np.ndarray:
+        """Float64 normal draws by Box-Muller, shape ``(num_envs, *size)``."""
+        u = self.uniform((2, *size))
+        radius = np.sqrt(-2.0 * np.log1p(-u[:, 0]))  # 1 - u in (0, 1]: log is finite
+        return loc + scale * radius * np.cos(2.0 * np.pi * u[:, 1])
+
+    def integers(self, high: int, size: tuple[int, ...] = ()) -> np.ndarray:
+        """Int64 uniform on {0, ..., high - 1}, shape ``(num_envs, *size)``."""
+        if high < 1:
+            raise ValueError(f"high must be >= 1, got {high}")
+        return np.floor(self.uniform(size) * high).astype(np.int64)
+
+    def bernoulli(self, p: float | np.ndarray, size: tuple[int, ...] = ()) -> np.ndarray:
+        """Boolean draws, True with probability ``p``, shape ``(num_envs, *size)``."""
+        return self.uniform(size) < p
