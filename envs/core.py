@@ -310,8 +310,10 @@ class TaskVectorEnv(gym.vector.VectorEnv):
         """The kernel state, batched over the envs."""
         return self._state
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+        """``seed``: an int, or a list of one int per env (env ``i`` then follows the stream of
+        a single env seeded with ``seed[i]``)."""
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else int(seed[0]))
         mask = None if options is None else options.get("reset_mask")
         if seed is not None or self._random is None:
             self._random = BatchRandom(seed if seed is not None else _seed_from(self.np_random), self.num_envs)

@@ -14,6 +14,8 @@ state; its statistical quality is ample for environment noise.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -46,10 +48,18 @@ class BatchRandom:
     those envs' counters by one.
     """
 
-    def __init__(self, seed: int, num_envs: int):
+    def __init__(self, seed: int | Sequence[int], num_envs: int):
+        """``seed``: one int (env ``i`` gets key ``(seed, i)``) or one int per env (env ``i``
+        gets the key that a single env seeded with ``seed[i]`` has)."""
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self._keys = env_keys(seed, num_envs)
+        if isinstance(seed, (int, np.integer)):
+            self._keys = env_keys(seed, num_envs)
+        else:
+            seeds = list(seed)
+            if len(seeds) != num_envs:
+                raise ValueError(f"got {len(seeds)} seeds for {num_envs} envs; give one int or one per env")
+            self._keys = np.concatenate([env_keys(s, 1) for s in seeds])
         self._counters = np.zeros(num_envs, dtype=np.uint64)
         self._index: np.ndarray | None = None
 

@@ -173,3 +173,13 @@ def test_every_registered_id_makes_both_faces():
     for gymnax_id in ALL_TASKS:
         assert isinstance(make(gymnax_id).unwrapped, gym.Env)
         assert isinstance(make_vec(gymnax_id, 2), gym.vector.VectorEnv)
+
+
+def test_a_list_of_seeds_gives_each_env_the_stream_of_a_single_env_with_that_seed():
+    vec = make_vec("CartPole-v1", 3)
+    obs, _ = vec.reset(seed=[5, 9, 5])
+    single = make("CartPole-v1")
+    np.testing.assert_array_equal(obs[1], single.reset(seed=9)[0])
+    np.testing.assert_array_equal(obs[0], obs[2])
+    with pytest.raises(ValueError, match="3 envs"):
+        vec.reset(seed=[1, 2])
