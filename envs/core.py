@@ -39,11 +39,18 @@ GYMNAX_VERSIONS = ("1.0.1", "0.0.x")
 # State helpers: pure functions over frozen dataclasses of batched arrays.
 
 
-def replace_rows(state: Any, index: np.ndarray, rows: Any) -> Any:
-    """A copy of ``state`` whose batch rows ``index`` are taken from ``rows``."""
+def replace_rows(state: Any, index: np.ndarray, rows: Any, owned_unless_in: Any = None) -> Any:
+    """``state`` with its batch rows ``index`` taken from ``rows``.
+
+    Columns are copied first, except that with ``owned_unless_in`` (the state ``state`` was
+    stepped from) a column that is a fresh array, not one shared with that state, is written
+    in place: a kernel's step returns new arrays for what it changes.
+    """
     updates = {}
     for field in dataclasses.fields(state):
-        column = getattr(state, field.name).copy()
+        column = getattr(state, field.name)
+        if owned_unless_in is None or column is getattr(owned_unless_in, field.name):
+            column = column.copy()
         column[index] = getattr(rows, field.name)
         updates[field.name] = column
     return dataclasses.replace(state, **updates)
@@ -117,7 +124,8 @@ class Task:
         return None
 
     def step(self, state: Any, action: np.ndarray, noise: Any) -> tuple[Any, np.ndarray, np.ndarray]:
-        """``(next_state, reward, terminated)`` of one transition per env."""
+        """``(next_state, reward, terminated)`` of one transition per env. Pure: never writes
+        into ``state``'s arrays (an unchanged field may be passed through as the same array)."""
         raise NotImplementedError
 
     def observe(self, state: Any) -> np.ndarray:
@@ -166,7 +174,8 @@ class Task:
                 f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
                 f"got dtype {array.dtype}"
             )
-        bad = (array < 0) | (array >= self.num_actions)
+        # One comparison catches both ends: negatives wrap to huge unsigned values.
+        bad = array.astype(np.uint64, copy=False) >= self.num_actions
         if bad.any():
             where = int(np.flatnonzero(bad)[0])
             raise ValueError(
@@ -304,6 +313,13 @@ class TaskVectorEnv(gym.vector.VectorEnv):
         self._random: BatchRandom | None = None
         self._state: Any = None
         self._ended = np.zeros(self.num_envs, dtype=bool)
+        self._carries_over = type(self.task).on_autoreset is not Task.on_autoreset
+
+    def _reset_rows(self, state: Any, index: np.ndarray) -> Any:
+        fresh = self.task.reset(self._random.subset(index))
+        if self._carries_over:
+            fresh = self.task.on_autoreset(take_rows(state, index), fresh)
+        return fresh
 
     @property
     def state(self) -> Any:
@@ -347,7 +363,7 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             # NEXT_STEP: these envs reset now; stepping their fresh state keeps step() valid
             # everywhere, and their outputs are overwritten below.
             restart = np.flatnonzero(self._ended)
-            fresh = task.on_autoreset(take_rows(self._state, restart), task.reset(self._random.subset(restart)))
+            fresh = self._reset_rows(self._state, restart)
             self._state = replace_rows(self._state, restart, fresh)
 
         noise = task.sample_noise(self._random)
@@ -359,7 +375,7 @@ class TaskVectorEnv(gym.vector.VectorEnv):
         info: dict[str, Any] = {}
 
         if restart is not None:
-            state = replace_rows(state, restart, fresh)
+            state = replace_rows(state, restart, fresh, owned_unless_in=self._state)
             obs[restart] = task.observe(fresh)
             reward[restart] = 0
             terminated[restart] = False
@@ -370,8 +386,8 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             ended = np.flatnonzero(done)
             info["final_obs"] = obs
             info["_final_obs"] = done
-            fresh = task.on_autoreset(take_rows(state, ended), task.reset(self._random.subset(ended)))
-            state = replace_rows(state, ended, fresh)
+            fresh = self._reset_rows(state, ended)
+            state = replace_rows(state, ended, fresh, owned_unless_in=self._state)
             obs = obs.copy()
             obs[ended] = task.observe(fresh)
             self._ended[:] = False

@@ -14,6 +14,7 @@ state; its statistical quality is ample for environment noise.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -22,14 +23,23 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _MAX_PER_DRAW = 1 << 16
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_ONE = np.uint64(1)
+_SPAN = np.uint64(_MAX_PER_DRAW)
 
 
 def mix64(x: np.ndarray) -> np.ndarray:
     """SplitMix64 finaliser on a uint64 array (wrapping arithmetic)."""
-    x = np.asarray(x, dtype=np.uint64)
-    x = (x ^ (x >> np.uint64(30))) * _M1
-    x = (x ^ (x >> np.uint64(27))) * _M2
-    return x ^ (x >> np.uint64(31))
+    return _mix_in_place(np.array(x, dtype=np.uint64))
+
+
+def _mix_in_place(x: np.ndarray) -> np.ndarray:
+    x ^= x >> _S30
+    x *= _M1
+    x ^= x >> _S27
+    x *= _M2
+    x ^= x >> _S31
+    return x
 
 
 def env_keys(seed: int, num_envs: int) -> np.ndarray:
@@ -77,23 +87,31 @@ class BatchRandom:
 
     def bits(self, size: tuple[int, ...] = ()) -> np.ndarray:
         """Uniform uint64 words of shape ``(num_envs, *size)``."""
-        count = int(np.prod(size, dtype=np.int64))
+        count = math.prod(size)
         if count > _MAX_PER_DRAW:
             raise ValueError(f"at most {_MAX_PER_DRAW} numbers per env per draw, asked for {count}")
         if self._index is None:
-            keys, counters = self._keys, self._counters.copy()
-            self._counters += np.uint64(1)
+            keys, counters = self._keys, self._counters * _SPAN
+            self._counters += _ONE
         else:
             keys, counters = self._keys[self._index], self._counters[self._index]
-            self._counters[self._index] = counters + np.uint64(1)
-        position = np.arange(count, dtype=np.uint64)
-        x = keys[:, None] + _GOLDEN * (counters[:, None] * np.uint64(_MAX_PER_DRAW) + position)
-        return mix64(x).reshape((len(keys), *size))
+            self._counters[self._index] = counters + _ONE
+            counters *= _SPAN
+        if count == 1:
+            x = counters
+        else:
+            x = counters[:, None] + np.arange(count, dtype=np.uint64)
+        x *= _GOLDEN
+        x += keys if count == 1 else keys[:, None]
+        return _mix_in_place(x).reshape((len(keys), *size))
 
     def uniform(self, size: tuple[int, ...] = (), low: float = 0.0, high: float = 1.0) -> np.ndarray:
         """Float64 uniform on [low, high), shape ``(num_envs, *size)``."""
-        u = (self.bits(size) >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
-        return low + (high - low) * u
+        u = (self.bits(size) >> _S11).astype(np.float64)
+        u *= (high - low) / (1 << 53)
+        if low != 0.0:
+            u += low
+        return u
 
     def normal(self, size: tuple[int, ...] = (), loc: float = 0.0, scale: float = 1.0) -> np.ndarray:
         """Float64 normal draws by Box-Muller, shape ``(num_envs, *size)``."""
