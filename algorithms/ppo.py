@@ -1,0 +1,774 @@
+"""PPO and Epistemic Clipping PPO (ECPPO), S seeds trained at once.
+
+PPO is PureJaxRL's (Lu et al. 2022, ``purejaxrl/ppo.py``) with the configuration the EBO paper used
+for every Gymnax task (PureJaxRL's MinAtar notebook). ECPPO is the paper's (van der Vaart, Spaan,
+Yorke-Smith, AAAI 2025, section 5 and appendix B.2) as the authors' ``train_ecppo.ipynb`` writes it:
+
+* Ensemble-ECPPO: the critic is K = 5 members, each ``V_k = f_k + beta * p_k`` with a fixed
+  randomized prior network ``p_k``; GAE per member with the member's own values; per minibatch the
+  advantages are normalised with one mean and one std over minibatch x members, ``U_t`` is the
+  std over members, the policy advantage is the mean over members, and the ratio is clipped to
+  ``1 +- c * phi(U_t)`` with ``phi(u) = 0.5 + 1.5 sigmoid(15 (0.3 - u))``.
+* Laplace-ECPPO (the paper's second variant, appendix Alg. 3): one critic with a diagonal Laplace
+  posterior (a Fisher EMA); K = 5 candidate critics ``theta + z_k / sqrt(F / m)`` with ``z_k``
+  drawn once give ``U_t``; the policy advantage is the mean critic's.
+
+PPO is the same agent with one critic member, no prior and fixed clipping (as in the notebook).
+
+Seeds are a leading batch axis: every parameter is stacked ``[S, ...]`` and every layer is one
+batched matmul (``torch.baddbmm``), so S seeds cost a handful of large kernels rather than S
+small ones. Nothing mixes seeds: gradient-norm clipping, advantage statistics and random streams
+are per seed, and seed ``s`` draws the same random numbers whatever the other seeds are.
+
+Shapes: S seeds, E envs per seed, T rollout steps, N = T * E samples per seed, B minibatch,
+K critic members, D flattened observation features, A actions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import pickle
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ebo_bench.episodes import EpisodeStats
+from ebo_bench.seeding import env_seeds, torch_generators
+
+# --------------------------------------------------------------------------------------
+# Configuration
+
+ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
+    "relu": torch.relu,
+    "leaky_relu": torch.nn.functional.leaky_relu,  # slope 0.01, as flax's
+    "tanh": torch.tanh,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Hyper-parameters; the defaults are the paper's (PureJaxRL's MinAtar configuration)."""
+
+    total_timesteps: int = 10_000_000  # per seed; num_updates = total // (num_envs * num_steps)
+    num_envs: int = 64  # per seed
+    num_steps: int = 128
+    update_epochs: int = 4
+    num_minibatches: int = 8  # minibatch = 64 * 128 / 8 = 1024
+    learning_rate: float = 5e-3
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2  # c: clips the ratio (times phi(U) in ECPPO) and the value update
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    adam_eps: float = 1e-5
+    hidden_size: int = 64
+    activation: str = "relu"  # "relu" | "leaky_relu" | "tanh"
+    # "single" (PPO), "ensemble" (Ensemble-ECPPO), "laplace" (Laplace-ECPPO)
+    critic: str = "single"
+    ensemble_size: int = 1  # K: critic members, or Laplace candidates
+    prior_beta: float = 0.0  # beta: scale of the randomized prior networks
+    prior_bias_std: float = 0.1  # prior biases ~ N(0, 0.1^2)
+    epistemic_clipping: bool = False  # clip at c * phi(U_t) instead of c
+    phi_base: float = 0.5
+    phi_scale: float = 1.5
+    phi_shift: float = 0.3
+    phi_multiplier: float = 15.0
+    laplace_prior_scale: float = 2.0  # Lambda: prior std Lambda / sqrt(fan_in)
+    fisher_lr: float = 1e-2  # alpha of the Fisher EMA
+    target_sigma: float = 0.1
+    adaptive_sigma: bool = True  # sigma = target_sigma * mean(V^2) (sic: no square root)
+    # False: every done ends the return and GAE, as PureJaxRL on Gymnax 0.0.x. True: a truncated
+    # episode bootstraps from the value of its final observation.
+    bootstrap_truncation: bool = False
+
+    def __post_init__(self) -> None:
+        positive = ("total_timesteps", "num_envs", "num_steps", "update_epochs", "num_minibatches",
+                    "hidden_size", "ensemble_size")
+        for name in positive:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.total_timesteps < self.num_envs * self.num_steps:
+            raise ValueError(
+                f"total_timesteps={self.total_timesteps} is less than one update "
+                f"(num_envs * num_steps = {self.num_envs * self.num_steps} steps per seed)"
+            )
+        if (self.num_envs * self.num_steps) % self.num_minibatches:
+            raise ValueError(
+                f"num_minibatches={self.num_minibatches} must divide num_envs * num_steps = "
+                f"{self.num_envs * self.num_steps}"
+            )
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(f"activation={self.activation!r} is not one of {sorted(ACTIVATIONS)}")
+        if self.critic not in ("single", "ensemble", "laplace"):
+            raise ValueError(f"critic={self.critic!r} is not one of ['ensemble', 'laplace', 'single']")
+        if self.critic == "single" and (self.ensemble_size != 1 or self.prior_beta != 0):
+            raise ValueError("critic='single' needs ensemble_size=1 and prior_beta=0")
+        if self.epistemic_clipping and self.ensemble_size < 2:
+            raise ValueError("epistemic_clipping needs ensemble_size >= 2 to estimate U_t")
+        for name in ("clip_eps", "learning_rate", "max_grad_norm", "adam_eps", "laplace_prior_scale",
+                     "target_sigma"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("gamma", "gae_lambda", "fisher_lr"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_timesteps // (self.num_envs * self.num_steps)
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.num_envs * self.num_steps // self.num_minibatches
+
+    def replace(self, **changes: Any) -> PPOConfig:
+        """A copy with ``changes``; an unknown name is a ``ValueError`` listing the valid ones."""
+        valid = [f.name for f in dataclasses.fields(self)]
+        unknown = sorted(set(changes) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown PPO setting(s) {unknown}; valid settings are {valid}")
+        return dataclasses.replace(self, **changes)
+
+
+# The three agents of the paper's comparison (the PPO baselines differ only in clip_eps).
+PPO_CONFIG = PPOConfig()
+ECPPO_CONFIG = PPOConfig(critic="ensemble", ensemble_size=5, prior_beta=1.0, epistemic_clipping=True)
+# The notebook's Laplace configuration runs leaky ReLU (the paper's text says ReLU).
+LAPLACE_ECPPO_CONFIG = PPOConfig(critic="laplace", ensemble_size=5, epistemic_clipping=True,
+                                 activation="leaky_relu")
+
+
+# --------------------------------------------------------------------------------------
+# The paper's equations. Each works on any leading batch shape (seeds, members, ...).
+
+
+def generalized_advantages(
+    rewards: Tensor, values: Tensor, next_values: Tensor, terminated: Tensor, done: Tensor,
+    gamma: float, gae_lambda: float,
+) -> Tensor:
+    """GAE (Schulman et al. 2016) by a reverse scan over the leading time axis.
+
+    ``delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t)`` and
+    ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}``, with ``A_T = 0``.
+
+    Parameters
+    ----------
+    rewards, terminated, done : [T, ...]
+        ``terminated``: no bootstrap from the successor; ``done``: the episode ended here (the
+        trace is cut). PureJaxRL on Gymnax 0.0.x has ``terminated = done``.
+    values, next_values : [T, ...]
+        ``V(s_t)`` and the value of the true successor ``s'_t`` (``V(s_{t+1})`` except where
+        an episode ended, where it is ignored, or bootstraps a truncation). Broadcasting lets
+        one reward sequence serve K critic members (``values`` of shape ``[T, ..., K]``).
+    """
+    not_terminated = 1.0 - terminated.to(values.dtype)
+    not_done = 1.0 - done.to(values.dtype)
+    deltas = rewards + gamma * not_terminated * next_values - values
+    decay = gamma * gae_lambda * not_done
+    advantages = torch.empty_like(deltas)
+    running = torch.zeros_like(deltas[0])
+    for t in range(deltas.shape[0] - 1, -1, -1):
+        running = deltas[t] + decay[t] * running
+        advantages[t] = running
+    return advantages
+
+
+def normalise_advantages(advantages: Tensor, eps: float = 1e-8) -> Tensor:
+    """``(A - mu) / (sigma + eps)`` with one mu and one (population) sigma per seed over all of
+    its minibatch x members. ``advantages``: [S, B, K]."""
+    mean = advantages.mean(dim=(1, 2), keepdim=True)
+    std = advantages.std(dim=(1, 2), keepdim=True, correction=0)
+    return (advantages - mean) / (std + eps)
+
+
+def epistemic_uncertainty(normalised: Tensor) -> Tensor:
+    """``U_t``: the population std over members of the normalised advantages, [S, B, K] -> [S, B]."""
+    return normalised.std(dim=-1, correction=0)
+
+
+def phi(u: Tensor, base: float = 0.5, scale: float = 1.5, shift: float = 0.3, multiplier: float = 15.0) -> Tensor:
+    """The clip-range multiplier ``phi(u) = 0.5 + 1.5 sigmoid(15 (0.3 - u))``, in (0.5, 2)."""
+    return base + scale * torch.sigmoid(multiplier * (shift - u))
+
+
+def clipped_surrogate_loss(ratio: Tensor, advantages: Tensor, clip_range: Tensor | float) -> Tensor:
+    """Per-sample ``-min(rho A, clip(rho, 1 - eps, 1 + eps) A)``; ``clip_range`` is ``eps`` (a
+    number) or ``eps_t = c * phi(U_t)`` (a tensor broadcast against ``ratio``)."""
+    if not isinstance(clip_range, Tensor):
+        clip_range = torch.tensor(clip_range, dtype=ratio.dtype, device=ratio.device)
+    clipped = torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range)
+    return -torch.minimum(ratio * advantages, clipped * advantages)
+
+
+def clipped_value_loss(values: Tensor, old_values: Tensor, targets: Tensor, clip_eps: float) -> Tensor:
+    """Per-sample ``0.5 max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2)``."""
+    clipped = old_values + (values - old_values).clamp(-clip_eps, clip_eps)
+    return 0.5 * torch.maximum((values - targets).square(), (clipped - targets).square())
+
+
+# --------------------------------------------------------------------------------------
+# Seed-stacked networks
+
+
+class StackedMLP(nn.Module):
+    """S seeds x M members of a two-hidden-layer MLP ``D -> H -> H -> out``, parameters stacked.
+
+    The first layer of all M members is one ``[S, D, M*H]`` matmul (the members read the same
+    input); the rest is ``[S*M, ...]``. ``forward``: ``[S, B, D] -> [S, M, B, out]``.
+    """
+
+    def __init__(self, num_seeds: int, members: int, in_features: int, hidden: int, out_features: int,
+                 activation: str):
+        super().__init__()
+        S, M, H = num_seeds, members, hidden
+        self.shape = (S, M, in_features, H, out_features)
+        self.activation = activation
+        self.w1 = nn.Parameter(torch.zeros(S, in_features, M * H))
+        self.b1 = nn.Parameter(torch.zeros(S, 1, M * H))
+        self.w2 = nn.Parameter(torch.zeros(S * M, H, H))
+        self.b2 = nn.Parameter(torch.zeros(S * M, 1, H))
+        self.w3 = nn.Parameter(torch.zeros(S * M, H, out_features))
+        self.b3 = nn.Parameter(torch.zeros(S * M, 1, out_features))
+
+    def layers(self) -> list[Tensor]:
+        return [self.w1, self.b1, self.w2, self.b2, self.w3, self.b3]
+
+    def forward(self, x: Tensor) -> Tensor:
+        return stacked_mlp(self.layers(), x, self.shape[1], self.activation)
+
+    @torch.no_grad()
+    def orthogonal_init_(self, generators: Sequence[torch.Generator], head_gain: float,
+                         bias_std: float = 0.0) -> None:
+        """PureJaxRL's init, per seed from its own generator: orthogonal kernels (gain sqrt 2,
+        head ``head_gain``), zero biases (or ``N(0, bias_std^2)``, for the prior networks)."""
+        S, M, D, H, O = self.shape
+        for s, generator in enumerate(generators):
+            for m in range(M):
+                k = s * M + m
+                self.w1[s, :, m * H:(m + 1) * H] = orthogonal((D, H), math.sqrt(2), generator)
+                self.w2[k] = orthogonal((H, H), math.sqrt(2), generator)
+                self.w3[k] = orthogonal((H, O), head_gain, generator)
+                if bias_std > 0:
+                    self.b1[s, 0, m * H:(m + 1) * H] = bias_std * torch.randn(H, generator=generator)
+                    self.b2[k, 0] = bias_std * torch.randn(H, generator=generator)
+                    self.b3[k, 0] = bias_std * torch.randn(O, generator=generator)
+
+
+def stacked_mlp(layers: Sequence[Tensor], x: Tensor, members: int, activation: str) -> Tensor:
+    """The forward pass of ``StackedMLP`` on explicit parameters (Laplace candidates use it)."""
+    w1, b1, w2, b2, w3, b3 = layers
+    act = ACTIVATIONS[activation]
+    S, B = x.shape[0], x.shape[1]
+    h = act(torch.baddbmm(b1, x, w1))  # [S, B, M*H]
+    if members > 1:
+        h = h.view(S, B, members, -1).transpose(1, 2).reshape(S * members, B, -1)
+    h = act(torch.baddbmm(b2, h, w2))
+    return torch.baddbmm(b3, h, w3).view(S, members, B, -1)
+
+
+def orthogonal(shape: tuple[int, int], gain: float, generator: torch.Generator) -> Tensor:
+    """An orthogonal ``[in, out]`` kernel, as flax's ``orthogonal`` initialiser draws it."""
+    kernel = torch.empty(shape)
+    return nn.init.orthogonal_(kernel, gain=gain, generator=generator)
+
+
+class Adam:
+    """optax's ``adam`` (eps outside the square root, ``eps_root`` 0) over a list of tensors, with
+    the learning rate set per step. Elementwise, so over stacked seeds it is S independent Adams."""
+
+    def __init__(self, parameters: Sequence[Tensor], eps: float, b1: float = 0.9, b2: float = 0.999):
+        self.parameters = list(parameters)
+        self.eps, self.b1, self.b2 = eps, b1, b2
+        self.count = 0
+        self.mu = [torch.zeros_like(p) for p in self.parameters]
+        self.nu = [torch.zeros_like(p) for p in self.parameters]
+
+    @torch.no_grad()
+    def step(self, lr: float) -> None:
+        """``p <- p - lr * mu_hat / (sqrt(nu_hat) + eps)`` with bias-corrected moments."""
+        self.count += 1
+        correction1 = 1 - self.b1**self.count
+        correction2 = 1 - self.b2**self.count
+        for p, mu, nu in zip(self.parameters, self.mu, self.nu, strict=True):
+            g = p.grad
+            mu.mul_(self.b1).add_(g, alpha=1 - self.b1)
+            nu.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
+            denominator = (nu / correction2).sqrt_().add_(self.eps)
+            p.addcdiv_(mu, denominator, value=-lr / correction1)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"count": self.count, "mu": self.mu, "nu": self.nu}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.count = int(state["count"])
+        for mine, saved in zip((*self.mu, *self.nu), (*state["mu"], *state["nu"]), strict=True):
+            mine.copy_(saved)
+
+
+def per_seed_grad_norm(parameters: Sequence[Tensor], num_seeds: int) -> Tensor:
+    """The global gradient norm of each seed, [S] (every parameter has a leading seed axis,
+    possibly merged with a member axis)."""
+    total = torch.zeros(num_seeds, device=parameters[0].device)
+    for p in parameters:
+        if p.grad is not None:
+            total += p.grad.reshape(num_seeds, -1).square().sum(1)
+    return total.sqrt()
+
+
+def clip_grad_norm_per_seed_(parameters: Sequence[Tensor], num_seeds: int, max_norm: float) -> Tensor:
+    """optax's ``clip_by_global_norm`` applied to each seed's gradients separately; returns the
+    norms before clipping."""
+    norms = per_seed_grad_norm(parameters, num_seeds)
+    scale = torch.clamp(max_norm / norms, max=1.0)  # norm == 0 gives inf, clamped to 1
+    for p in parameters:
+        if p.grad is not None:
+            p.grad.view(num_seeds, -1).mul_(scale[:, None])
+    return norms
+
+
+# --------------------------------------------------------------------------------------
+# Laplace critic (Laplace-ECPPO)
+
+
+class DiagonalLaplace:
+    """A diagonal Laplace posterior over a seed-stacked critic's parameters (appendix Alg. 3).
+
+    The candidate critics are ``theta + z_k / sqrt(F / m)`` with ``z_k ~ N(0, I)`` drawn once at
+    initialisation and kept (the notebook does not resample them). After every optimiser step
+    ``F <- (1 - alpha) F + [1 / Lambda_p^2 + n mean_i g_i^2 / sigma^2]`` and
+    ``m <- (1 - alpha) m + 1``, where ``g_i`` is the gradient of the value output of sample ``i``,
+    ``n`` the number of samples seen before this step, and ``Lambda_p = Lambda / sqrt(fan_in)``.
+    """
+
+    def __init__(self, critic: StackedMLP, config: PPOConfig, generators: Sequence[torch.Generator]):
+        S, M, D, H, O = critic.shape
+        K = config.ensemble_size
+        self.config = config
+        self.num_seeds = S
+        fan_in = [D, 1, H, 1, H, 1]  # kernels: their input size; biases: 1 (the notebook's max(1, 0))
+        self.prior_precision = [
+            torch.full_like(p, fan / config.laplace_prior_scale**2)
+            for p, fan in zip(critic.layers(), fan_in, strict=True)
+        ]
+        self.fisher = [prec.clone() for prec in self.prior_precision]
+        self.count = 1.0
+        # z_k for each seed from the seed's own generator: [S, K, *parameter shape per seed].
+        self.noise = []
+        for p in critic.layers():
+            draws = torch.stack([torch.randn((K, *p.shape[1:]), generator=g) for g in generators])
+            self.noise.append(draws.to(p.device))
+
+    def candidate_layers(self, layers: Sequence[Tensor]) -> list[Tensor]:
+        """The K candidates' parameters in ``StackedMLP`` layout with K members:
+        ``w1 [S, D, K*H]``, ``b1 [S, 1, K*H]``, then ``[S*K, ...]``."""
+        S, K = self.num_seeds, self.config.ensemble_size
+        candidates = []
+        for i, (p, z, fisher) in enumerate(zip(layers, self.noise, self.fisher, strict=True)):
+            std = (self.count / fisher).sqrt()  # 1 / sqrt(F / m)
+            theta = p.reshape(S, 1, *p.shape[1:]) + z * std.reshape(S, 1, *p.shape[1:])  # [S, K, ...]
+            if i < 2:  # first layer: members side by side along the output axis
+                theta = theta.permute(0, 2, 1, 3).reshape(S, p.shape[1], -1)
+            else:
+                theta = theta.reshape(S * K, *p.shape[1:])
+            candidates.append(theta)
+        return candidates
+
+    @torch.no_grad()
+    def update(self, critic: StackedMLP, obs: Tensor, samples_seen: int) -> None:
+        """One Fisher EMA step on a minibatch ``obs`` [S, B, D] at the critic's current parameters.
+
+        The per-sample squared gradients of a linear layer ``z = a W + b`` are
+        ``g_i(W)^2 = (a_i^2)^T (dz_i^2)``, so ``mean_i g_i^2`` is one matmul of squares per layer;
+        ``dz_i`` (the gradient of ``V(s_i)`` at the pre-activation) comes from one backward pass,
+        since sample ``i``'s value depends on sample ``i`` alone.
+        """
+        c = self.config
+        w1, b1, w2, b2, w3, b3 = critic.layers()
+        act = ACTIVATIONS[critic.activation]
+        with torch.enable_grad():
+            z1 = torch.baddbmm(b1, obs, w1).detach().requires_grad_()
+            a1 = act(z1)
+            z2 = torch.baddbmm(b2, a1, w2)
+            a2 = act(z2)
+            values = torch.baddbmm(b3, a2, w3)  # [S, B, 1]
+            dz1, dz2 = torch.autograd.grad(values.sum(), [z1, z2])
+        B = obs.shape[1]
+        dz3 = torch.ones_like(values)
+        squares = [
+            torch.bmm(obs.square().transpose(1, 2), dz1.square()) / B, dz1.square().mean(1, keepdim=True),
+            torch.bmm(a1.detach().square().transpose(1, 2), dz2.square()) / B, dz2.square().mean(1, keepdim=True),
+            torch.bmm(a2.detach().square().transpose(1, 2), dz3) / B, dz3.mean(1, keepdim=True),
+        ]
+        mean_square_value = values.detach().square().mean(dim=(1, 2))  # [S]
+        sigma = c.target_sigma * mean_square_value if c.adaptive_sigma else torch.full_like(mean_square_value,
+                                                                                              c.target_sigma)
+        for i, (fisher, prior, g2) in enumerate(zip(self.fisher, self.prior_precision, squares, strict=True)):
+            sigma2 = sigma.square().view(-1, *([1] * (g2.dim() - 1)))
+            self.fisher[i] = (1 - c.fisher_lr) * fisher + (prior + samples_seen * g2 / sigma2)
+        self.count = (1 - c.fisher_lr) * self.count + 1.0
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"fisher": self.fisher, "count": self.count, "noise": self.noise}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.fisher, self.count, self.noise = state["fisher"], state["count"], state["noise"]
+
+
+# --------------------------------------------------------------------------------------
+# The agent
+
+
+class PPOAgent:
+    """PPO / Ensemble-ECPPO / Laplace-ECPPO over ``len(seeds)`` seeds of one task.
+
+    ``make_env(n)`` builds a vector env of ``n`` envs (same-step autoreset); seed ``s`` owns envs
+    ``s_index * E .. (s_index + 1) * E - 1`` and resets them with seeds derived from ``s`` only.
+    One ``collect()`` then one ``learn()`` is one PPO update.
+    """
+
+    def __init__(self, make_env: Callable[[int], Any], seeds: Sequence[int], config: PPOConfig,
+                 device: str | torch.device = "cpu"):
+        self.config = c = config
+        self.seeds = [int(s) for s in seeds]
+        self.device = torch.device(device)
+        S, E = len(self.seeds), c.num_envs
+        self.num_seeds = S
+        self.env = make_env(S * E)
+        self.obs_shape = tuple(self.env.single_observation_space.shape)
+        self.obs_features = int(np.prod(self.obs_shape))
+        self.num_actions = int(self.env.single_action_space.n)
+        self.steps_per_update = E * c.num_steps  # per seed
+        self.num_updates = c.num_updates
+        self.update_index = 0  # updates completed
+        self.optimizer_steps = 0
+        if c.bootstrap_truncation and getattr(self.env.task, "gymnax_compat", None) == "0.0.x":
+            raise ValueError(
+                "bootstrap_truncation needs Gymnax 1.0.1 semantics: under gymnax_compat='0.0.x' time "
+                "limits are reported as terminated, so there is no truncation to bootstrap"
+            )
+
+        # One generator per seed per concern, so that e.g. a change of K leaves the actions' stream alone.
+        init = torch_generators(self.seeds, "init")
+        self.action_generators = torch_generators(self.seeds, "actions")
+        self.minibatch_generators = torch_generators(self.seeds, "minibatches")
+
+        K, H, D = c.ensemble_size if c.critic == "ensemble" else 1, c.hidden_size, self.obs_features
+        self.critic_members = K
+        self.actor = StackedMLP(S, 1, D, H, self.num_actions, c.activation)
+        self.critic = StackedMLP(S, K, D, H, 1, c.activation)
+        self.actor.orthogonal_init_(init, head_gain=0.01)
+        self.critic.orthogonal_init_(init, head_gain=1.0)
+        self.prior: StackedMLP | None = None
+        if c.prior_beta != 0:
+            self.prior = StackedMLP(S, K, D, H, 1, c.activation).requires_grad_(False)
+            self.prior.orthogonal_init_(init, head_gain=1.0, bias_std=c.prior_bias_std)
+        self.actor.to(self.device)
+        self.critic.to(self.device)
+        if self.prior is not None:
+            self.prior.to(self.device)
+        self.laplace = DiagonalLaplace(self.critic, c, torch_generators(self.seeds, "laplace")) \
+            if c.critic == "laplace" else None
+        self.parameters = [*self.actor.layers(), *self.critic.layers()]
+        self.optimizer = Adam(self.parameters, eps=c.adam_eps)
+        for p in self.parameters:
+            p.grad = torch.zeros_like(p)
+
+        self.episodes = EpisodeStats(S, E)
+        obs, _ = self.env.reset(seed=env_seeds(self.seeds, E))
+        self.next_obs = self._to_tensor(obs)
+        self.rollout: dict[str, Tensor] = {}
+
+    # ---- helpers ------------------------------------------------------------------------
+
+    def _to_tensor(self, obs: np.ndarray) -> Tensor:
+        """Env observations ``[S*E, *obs_shape]`` as ``[S, E, D]`` in their own dtype (MinAtar's
+        booleans stay one byte in the rollout buffer; networks get floats)."""
+        return torch.from_numpy(np.ascontiguousarray(obs)).view(self.num_seeds, -1, self.obs_features).to(self.device)
+
+    def learning_rate(self) -> float:
+        """PureJaxRL's schedule: ``lr (1 - update / num_updates)``, one step down per update."""
+        c = self.config
+        if not c.anneal_lr:
+            return c.learning_rate
+        return c.learning_rate * (1.0 - self.update_index / self.num_updates)
+
+    @torch.no_grad()
+    def values(self, obs: Tensor, chunk: int = 4096) -> tuple[Tensor, Tensor | None]:
+        """``V_k(obs)`` for every member and, with priors, the prior part ``beta p_k(obs)``
+        alone; ``obs`` [S, n, D] -> [S, K, n] each, computed in chunks to bound memory."""
+        values, priors = [], []
+        for start in range(0, obs.shape[1], chunk):
+            x = obs[:, start:start + chunk].float()
+            if self.laplace is not None:
+                candidates = stacked_mlp(self.laplace.candidate_layers(self.critic.layers()), x,
+                                         self.config.ensemble_size, self.config.activation)[..., 0]
+                values.append(torch.cat([self.critic(x)[..., 0], candidates], dim=1))  # mean critic first
+                continue
+            value = self.critic(x)[..., 0]
+            if self.prior is not None:
+                prior = self.config.prior_beta * self.prior(x)[..., 0]
+                priors.append(prior)
+                value = value + prior
+            values.append(value)
+        return torch.cat(values, dim=2), (torch.cat(priors, dim=2) if priors else None)
+
+    # ---- the agent interface ------------------------------------------------------------
+
+    @torch.no_grad()
+    def collect(self) -> dict[str, np.ndarray]:
+        """One rollout of ``num_steps`` steps in every env; the critic's values for GAE are
+        computed afterwards in large batches (the critic does not act)."""
+        c, S, E, T, D = self.config, self.num_seeds, self.config.num_envs, self.config.num_steps, self.obs_features
+        obs_buffer = torch.empty((S, T, E, D), dtype=self.next_obs.dtype, device=self.device)
+        actions = torch.empty((S, T, E), dtype=torch.int64, device=self.device)
+        log_probs = torch.empty((S, T, E), device=self.device)
+        rewards = np.empty((T, S * E), np.float32)
+        terminated = np.empty((T, S * E), bool)
+        truncated = np.empty((T, S * E), bool)
+        bootstrap: list[tuple[int, np.ndarray, np.ndarray]] = []  # (t, env rows, final obs)
+        # One uniform per env and step per seed, drawn up front from the seed's generator.
+        uniforms = torch.stack([torch.rand((T, E), generator=g) for g in self.action_generators]).to(self.device)
+        self.episodes.start_update()
+        for t in range(T):
+            obs = self.next_obs
+            obs_buffer[:, t] = obs
+            logits = self.actor(obs.float())[:, 0]  # [S, E, A]
+            log_pi = torch.log_softmax(logits, dim=-1)
+            action = sample_categorical(log_pi.exp(), uniforms[:, t])
+            actions[:, t] = action
+            log_probs[:, t] = log_pi.gather(-1, action[..., None])[..., 0]
+            next_obs, reward, term, trunc, info = self.env.step(action.view(-1).cpu().numpy())
+            rewards[t], terminated[t], truncated[t] = reward, term, trunc
+            if c.bootstrap_truncation and trunc.any():
+                rows = np.flatnonzero(trunc & ~term)
+                if len(rows):
+                    bootstrap.append((t, rows, info["final_obs"][rows]))
+            self.episodes.step(reward, term | trunc)
+            self.next_obs = self._to_tensor(next_obs)
+
+        # Values of s_0 .. s_T in one pass: [S, K, (T + 1) E].
+        all_obs = torch.cat([obs_buffer.view(S, T * E, D), self.next_obs], dim=1)
+        values, priors = self.values(all_obs)
+        values = values.view(S, -1, T + 1, E).permute(2, 0, 1, 3)  # [T + 1, S, K, E]
+        to_t = lambda a: torch.from_numpy(a).to(self.device).view(T, S, 1, E)  # noqa: E731
+        rewards_t, terminated_t, truncated_t = to_t(rewards), to_t(terminated), to_t(truncated)
+        next_values = values[1:].clone()
+        if bootstrap:
+            next_values = self._bootstrap_truncations(next_values, bootstrap)
+        if c.bootstrap_truncation:
+            advantages = generalized_advantages(rewards_t, values[:-1], next_values, terminated_t,
+                                                terminated_t | truncated_t, c.gamma, c.gae_lambda)
+        else:  # PureJaxRL: every done is terminal
+            done = terminated_t | truncated_t
+            advantages = generalized_advantages(rewards_t, values[:-1], next_values, done, done,
+                                                c.gamma, c.gae_lambda)
+        # Per seed, samples in (step, env) order: [S, K, N].
+        flat = lambda a: a.permute(1, 2, 0, 3).reshape(S, a.shape[2], T * E)  # noqa: E731
+        self.rollout = {
+            "obs": obs_buffer.view(S * T * E, D),
+            "actions": actions.view(S, T * E),
+            "log_probs": log_probs.view(S, T * E),
+            "values": flat(values[:-1]),
+            "advantages": flat(advantages),
+        }
+        if priors is not None:
+            self.rollout["priors"] = priors.view(S, -1, T + 1, E)[:, :, :T].reshape(S, -1, T * E)
+        return self.episodes.finish_update()
+
+    def _bootstrap_truncations(self, next_values: Tensor, bootstrap: list) -> Tensor:
+        """Put ``V(final_obs)`` where an episode was truncated (not terminated)."""
+        S, E = self.num_seeds, self.config.num_envs
+        t_index = np.concatenate([np.full(len(rows), t) for t, rows, _ in bootstrap])
+        rows = np.concatenate([rows for _, rows, _ in bootstrap])
+        final = np.concatenate([obs for _, _, obs in bootstrap]).reshape(len(rows), -1)
+        seed_of, env_of = rows // E, rows % E
+        # Pad to one [S, n_max, D] batch so that every seed's final observations go through its own net.
+        counts = np.bincount(seed_of, minlength=S)
+        slot = np.zeros(len(rows), np.int64)
+        for s in np.flatnonzero(counts):
+            slot[seed_of == s] = np.arange(counts[s])
+        padded = np.zeros((S, counts.max(), self.obs_features), np.float32)
+        padded[seed_of, slot] = final
+        boot_values, _ = self.values(torch.from_numpy(padded).to(self.device))  # [S, K, n_max]
+        index = lambda a: torch.from_numpy(a).to(self.device)  # noqa: E731
+        next_values[index(t_index), index(seed_of), :, index(env_of)] = \
+            boot_values[index(seed_of), :, index(slot)]
+        return next_values
+
+    def learn(self) -> dict[str, np.ndarray]:
+        """``update_epochs`` epochs of ``num_minibatches`` Adam steps on the last rollout."""
+        c, S = self.config, self.num_seeds
+        N, B = self.steps_per_update, c.minibatch_size
+        ro = self.rollout
+        lr = self.learning_rate()
+        K_all = ro["values"].shape[1]
+        # Laplace: index 0 is the mean critic, 1.. the candidates (which only give U_t).
+        targets = ro["advantages"] + ro["values"]
+        seed_offset = (torch.arange(S, device=self.device) * N)[:, None]
+        sums: dict[str, Tensor] = {}
+        steps = 0
+        for _ in range(c.update_epochs):
+            perm = torch.stack([torch.randperm(N, generator=g) for g in self.minibatch_generators]).to(self.device)
+            for m in range(c.num_minibatches):
+                index = perm[:, m * B:(m + 1) * B]  # [S, B]
+                members_index = index[:, None, :]
+
+                def take(a: Tensor, members_index: Tensor = members_index) -> Tensor:  # [S, K, N] -> [S, K, B]
+                    return a.gather(-1, members_index.expand(S, a.shape[1], B))
+
+                obs = ro["obs"].index_select(0, (index + seed_offset).view(-1)).view(S, B, -1).float()
+                batch = {
+                    "obs": obs,
+                    "actions": ro["actions"].gather(1, index),
+                    "log_probs": ro["log_probs"].gather(1, index),
+                    "values": take(ro["values"]),
+                    "advantages": take(ro["advantages"]),
+                    "targets": take(targets),
+                }
+                if "priors" in ro:
+                    batch["priors"] = take(ro["priors"])
+                stats = self._minibatch_step(batch, K_all, lr)
+                if self.laplace is not None:
+                    # n = samples seen before this step (optax's step count times the minibatch size)
+                    self.laplace.update(self.critic, obs, self.optimizer_steps * B)
+                self.optimizer_steps += 1
+                for name, value in stats.items():
+                    sums[name] = sums.get(name, 0) + value
+                steps += 1
+        metrics = {name: (value / steps).cpu().numpy().astype(np.float64) for name, value in sums.items()}
+        metrics["learning_rate"] = np.full(S, lr)
+        self.update_index += 1
+        return metrics
+
+    def _minibatch_step(self, batch: dict[str, Tensor], K_all: int, lr: float) -> dict[str, Tensor]:
+        c, S = self.config, self.num_seeds
+        logits = self.actor(batch["obs"])[:, 0]  # [S, B, A]
+        log_pi = torch.log_softmax(logits, dim=-1)
+        log_prob = log_pi.gather(-1, batch["actions"][..., None])[..., 0]
+        entropy = -(log_pi.exp() * log_pi).sum(-1)  # [S, B]
+
+        # Value loss, against each member's own targets, averaged over samples and members.
+        values = self.critic(batch["obs"])[..., 0]  # [S, K, B]
+        old_values, targets = batch["values"], batch["targets"]
+        if "priors" in batch:
+            values = values + batch["priors"]  # the prior's output was computed once, at collection
+        if self.laplace is not None:
+            old_values, targets = old_values[:, :1], targets[:, :1]  # only the mean critic learns
+        value_loss = clipped_value_loss(values, old_values, targets, c.clip_eps).mean(dim=(1, 2))  # [S]
+
+        # Policy loss with (epistemic) clipping.
+        advantages = batch["advantages"].transpose(1, 2)  # [S, B, K_all]
+        if self.laplace is not None:
+            policy_advantage = normalise_advantages(advantages[..., :1])[..., 0]
+            uncertainty = epistemic_uncertainty(normalise_advantages(advantages[..., 1:]))
+        else:
+            normalised = normalise_advantages(advantages)
+            policy_advantage = normalised.mean(-1)  # the notebook's mean (appendix Alg. 4 writes a sum)
+            uncertainty = epistemic_uncertainty(normalised)
+        if c.epistemic_clipping:
+            clip_range = c.clip_eps * phi(uncertainty, c.phi_base, c.phi_scale, c.phi_shift, c.phi_multiplier)
+        else:
+            clip_range = torch.full_like(uncertainty, c.clip_eps)
+        ratio = torch.exp(log_prob - batch["log_probs"])
+        policy_loss = clipped_surrogate_loss(ratio, policy_advantage, clip_range).mean(1)  # [S]
+        entropy_mean = entropy.mean(1)
+        loss = policy_loss + c.vf_coef * value_loss - c.ent_coef * entropy_mean  # [S]
+
+        for p in self.parameters:
+            p.grad.zero_()
+        loss.sum().backward()  # seeds share no parameters: each seed gets its own gradient
+        grad_norm = clip_grad_norm_per_seed_(self.parameters, S, c.max_grad_norm)
+        self.optimizer.step(lr)
+
+        with torch.no_grad():
+            log_ratio = log_prob - batch["log_probs"]
+            stats = {
+                "policy_loss": policy_loss, "value_loss": value_loss, "entropy": entropy_mean,
+                "total_loss": loss, "grad_norm": grad_norm,
+                "approx_kl": ((ratio - 1) - log_ratio).mean(1),
+                "clip_fraction": ((ratio - 1).abs() > clip_range).float().mean(1),
+            }
+            if K_all > 1:
+                stats["uncertainty_mean"] = uncertainty.mean(1)
+                stats["clip_range_mean"] = clip_range.mean(1)
+            return {name: value.detach() for name, value in stats.items()}
+
+    # ---- checkpoints --------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly where this agent is (between updates)."""
+        return {
+            "update_index": self.update_index,
+            "optimizer_steps": self.optimizer_steps,
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "prior": None if self.prior is None else self.prior.state_dict(),
+            "laplace": None if self.laplace is None else self.laplace.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generators": [g.get_state() for g in (*self.action_generators, *self.minibatch_generators)],
+            "env": pickle.dumps(self.env),
+            "next_obs": self.next_obs,
+            "episodes": self.episodes.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.update_index = state["update_index"]
+        self.optimizer_steps = state["optimizer_steps"]
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        if self.prior is not None:
+            self.prior.load_state_dict(state["prior"])
+        if self.laplace is not None:
+            self.laplace.load_state_dict(state["laplace"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        for g, g_state in zip((*self.action_generators, *self.minibatch_generators), state["generators"], strict=True):
+            g.set_state(g_state)
+        self.env = pickle.loads(state["env"])
+        self.next_obs = state["next_obs"].to(self.device)
+        self.episodes.load_state_dict(state["episodes"])
+
+    def save(self) -> bytes:
+        buffer = io.BytesIO()
+        torch.save(self.state_dict(), buffer)
+        return buffer.getvalue()
+
+    def restore(self, blob: bytes) -> None:
+        # The blob is this program's own checkpoint (it holds a pickled env), hence weights_only=False.
+        self.load_state_dict(torch.load(io.BytesIO(blob), map_location=self.device, weights_only=False))
+
+
+def sample_categorical(probs: Tensor, uniforms: Tensor) -> Tensor:
+    """Inverse-CDF sampling: the first action whose cumulative probability exceeds ``u``.
+    ``probs`` [..., A], ``uniforms`` [...] -> int64 [...]."""
+    cdf = probs.cumsum(-1)
+    return (uniforms[..., None] >= cdf[..., :-1]).sum(-1)
+
+
+# --------------------------------------------------------------------------------------
+# Factories named in ebo_bench's agent registry.
+
+
+def ppo(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
+        device: str = "cpu") -> PPOAgent:
+    """PPO with the paper's configuration (``clip_eps`` 0.2; the baselines use 0.1 and 0.4)."""
+    return PPOAgent(make_env, seeds, PPO_CONFIG.replace(**(overrides or {})), device)
+
+
+def ecppo(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
+          device: str = "cpu") -> PPOAgent:
+    """Ensemble-ECPPO: 5 critic members with randomized priors (beta 1), clip range c phi(U_t)."""
+    return PPOAgent(make_env, seeds, ECPPO_CONFIG.replace(**(overrides or {})), device)
+
+
+def laplace_ecppo(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
+                  device: str = "cpu") -> PPOAgent:
+    """Laplace-ECPPO: a diagonal Laplace critic, 5 fixed candidates for U_t."""
+    return PPOAgent(make_env, seeds, LAPLACE_ECPPO_CONFIG.replace(**(overrides or {})), device)

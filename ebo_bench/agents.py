@@ -1,0 +1,51 @@
+"""The agents the runner can train, by name, and the interface it drives them through.
+
+Agent modules are imported only when an agent is built, so ``ebo_bench`` stays small.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+# name -> "module:factory"; factory(make_env, seeds, overrides, device) -> Agent
+AGENTS: dict[str, str] = {
+    "ppo": "algorithms.ppo:ppo",
+    "ecppo": "algorithms.ppo:ecppo",
+    "laplace-ecppo": "algorithms.ppo:laplace_ecppo",
+}
+
+
+class Agent(Protocol):
+    """What the runner needs of an agent that trains ``len(seeds)`` seeds at once.
+
+    One update is ``collect()`` then ``learn()``; each returns per-seed metrics (arrays of shape
+    ``(num_seeds,)``), merged into one row per seed of the curve table. An off-policy agent
+    collects some steps into its replay buffer and learns from it in the same two calls.
+    """
+
+    config: Any  # a dataclass: recorded as the run's configuration
+    seeds: list[int]
+    num_updates: int
+    steps_per_update: int  # env steps per seed per update
+    update_index: int  # updates completed
+
+    def collect(self) -> dict[str, np.ndarray]: ...
+
+    def learn(self) -> dict[str, np.ndarray]: ...
+
+    def save(self) -> bytes: ...
+
+    def restore(self, blob: bytes) -> None: ...
+
+
+def make_agent(name: str, make_env: Callable[[int], Any], seeds: Sequence[int],
+               overrides: dict[str, Any] | None = None, device: str = "cpu") -> Agent:
+    """Build agent ``name`` (one of ``AGENTS``) over ``seeds``."""
+    if name not in AGENTS:
+        raise ValueError(f"unknown agent {name!r}; valid agents are {sorted(AGENTS)}")
+    module, _, factory = AGENTS[name].partition(":")
+    return getattr(importlib.import_module(module), factory)(make_env, seeds, overrides or {}, device)

@@ -1,0 +1,319 @@
+"""The results store: one SQLite database (WAL mode), written as training goes.
+
+Tables
+------
+``jobs``
+    One row per ``ebo-bench train`` invocation: S seeds of one agent on one task trained together
+    (their stacked state is checkpointed as one). Holds the configuration, the execution settings
+    (device, torch threads), status and progress.
+``runs``
+    One row per seed of a job: algo, env, seed, full configuration (JSON), package version, git
+    revision, torch threads, device, start and end time, status, updates done.
+``curves``
+    One row per update per run: env steps so far, the paper's metric, the mean return and number
+    of episodes finished in the update, losses, and ECPPO's mean ``U_t``, mean clip range and
+    fraction clipped. Metrics without a column go to ``extra`` (JSON).
+``checkpoints``
+    The latest checkpoint of each unfinished job (deleted when the job finishes).
+
+The file carries SQLite's ``application_id`` (``EBOB``) and ``user_version`` (the schema
+version), so another program's database, or a file that is not SQLite, is refused with a
+``ResultsStoreError`` that says so instead of an SQL traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import sqlite3
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_PATH = Path("results") / "ebo_bench.db"
+APPLICATION_ID = 0x45424F42  # "EBOB"
+SCHEMA_VERSION = 1
+
+# Curve columns, in order; any other per-seed metric goes to the JSON column `extra`.
+CURVE_COLUMNS: tuple[str, ...] = (
+    "env_steps", "paper_metric", "episode_return_mean", "episodes_finished",
+    "policy_loss", "value_loss", "entropy", "total_loss", "grad_norm", "approx_kl",
+    "clip_fraction", "uncertainty_mean", "clip_range_mean", "learning_rate", "elapsed_s",
+)
+
+SCHEMA = """
+CREATE TABLE jobs (
+    job_id INTEGER PRIMARY KEY,
+    algo TEXT NOT NULL,
+    env TEXT NOT NULL,
+    seeds TEXT NOT NULL,            -- JSON list
+    config TEXT NOT NULL,           -- JSON
+    config_hash TEXT NOT NULL,
+    settings TEXT NOT NULL,         -- JSON: device, torch_threads, checkpoint_every
+    num_updates INTEGER NOT NULL,
+    updates_done INTEGER NOT NULL DEFAULT 0,
+    status TEXT NOT NULL,           -- running | interrupted | failed | finished
+    package_version TEXT,
+    git_revision TEXT,
+    torch_version TEXT,
+    started_at REAL NOT NULL,       -- unix time
+    ended_at REAL
+);
+CREATE TABLE runs (
+    run_id INTEGER PRIMARY KEY,
+    job_id INTEGER NOT NULL REFERENCES jobs(job_id),
+    algo TEXT NOT NULL,
+    env TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    config TEXT NOT NULL,
+    package_version TEXT,
+    git_revision TEXT,
+    torch_threads INTEGER NOT NULL,
+    device TEXT NOT NULL,
+    started_at REAL NOT NULL,
+    ended_at REAL,
+    status TEXT NOT NULL,
+    updates_done INTEGER NOT NULL DEFAULT 0,
+    UNIQUE (job_id, seed)
+);
+CREATE TABLE curves (
+    run_id INTEGER NOT NULL REFERENCES runs(run_id),
+    update_index INTEGER NOT NULL,
+    env_steps INTEGER NOT NULL,
+    paper_metric REAL,
+    episode_return_mean REAL,
+    episodes_finished INTEGER,
+    policy_loss REAL,
+    value_loss REAL,
+    entropy REAL,
+    total_loss REAL,
+    grad_norm REAL,
+    approx_kl REAL,
+    clip_fraction REAL,
+    uncertainty_mean REAL,
+    clip_range_mean REAL,
+    learning_rate REAL,
+    elapsed_s REAL,
+    extra TEXT,
+    PRIMARY KEY (run_id, update_index)
+) WITHOUT ROWID;
+CREATE TABLE checkpoints (
+    job_id INTEGER PRIMARY KEY REFERENCES jobs(job_id),
+    updates_done INTEGER NOT NULL,
+    created_at REAL NOT NULL,
+    state BLOB NOT NULL
+);
+CREATE INDEX runs_by_task ON runs (env, algo, seed);
+"""
+
+
+class ResultsStoreError(Exception):
+    """The database cannot be used: not SQLite, another program's, newer schema, corrupt."""
+
+
+class ResultsStore:
+    """An ebo-bench results database at ``path`` (created, with its folder, if missing)."""
+
+    def __init__(self, path: str | Path = DEFAULT_PATH):
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ResultsStoreError(f"--db {self.path} is a directory; give a database file path")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self._sql("open"):
+            self.conn = sqlite3.connect(self.path, timeout=30.0)
+            self.conn.row_factory = sqlite3.Row
+            application_id = self.conn.execute("PRAGMA application_id").fetchone()[0]
+            version = self.conn.execute("PRAGMA user_version").fetchone()[0]
+            tables = [r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        if application_id == 0 and not tables:
+            with self._sql("create"):
+                self.conn.executescript(SCHEMA)
+                self.conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                self.conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                self.conn.commit()
+        elif application_id != APPLICATION_ID:
+            self.conn.close()
+            raise ResultsStoreError(
+                f"{self.path} is an SQLite database of another program (application_id "
+                f"{application_id:#x}, tables {tables[:6]}), not an ebo-bench results database; "
+                "give --db a new file or an ebo-bench database"
+            )
+        elif version > SCHEMA_VERSION:
+            self.conn.close()
+            raise ResultsStoreError(
+                f"{self.path} has results schema version {version}, newer than this ebo-bench's "
+                f"{SCHEMA_VERSION}; upgrade ebo-bench to read it"
+            )
+        with self._sql("configure"):
+            self.conn.execute("PRAGMA journal_mode = WAL")
+            self.conn.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable at checkpoints, fast commits
+            self.conn.execute("PRAGMA foreign_keys = ON")
+
+    @contextlib.contextmanager
+    def _sql(self, doing: str) -> Iterator[None]:
+        """Turn SQLite's errors into a ``ResultsStoreError`` naming the file."""
+        try:
+            yield
+        except sqlite3.DatabaseError as error:
+            if "not a database" in str(error) or "malformed" in str(error) or "corrupt" in str(error):
+                hint = "the file is not an SQLite database or is corrupt; give --db a new file"
+            elif "locked" in str(error):
+                hint = "another process holds the database; wait for it or use another --db"
+            else:
+                hint = "check the path and its permissions"
+            raise ResultsStoreError(f"cannot {doing} results database {self.path}: {error} ({hint})") from None
+
+    def close(self) -> None:
+        with contextlib.suppress(sqlite3.Error):
+            self.conn.close()
+
+    def __enter__(self) -> ResultsStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---- writing --------------------------------------------------------------------------
+
+    def create_job(self, algo: str, env: str, seeds: Sequence[int], config: dict[str, Any], config_hash: str,
+                   settings: dict[str, Any], num_updates: int, provenance: dict[str, Any]) -> tuple[int, list[int]]:
+        """A new job and one run per seed, status ``running``; returns ``(job_id, run_ids)``."""
+        now = time.time()
+        config_json = json.dumps(config, sort_keys=True)
+        with self._sql("write to"), self.conn:
+            cursor = self.conn.execute(
+                "INSERT INTO jobs (algo, env, seeds, config, config_hash, settings, num_updates, status, "
+                "package_version, git_revision, torch_version, started_at) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                (algo, env, json.dumps(list(seeds)), config_json, config_hash, json.dumps(settings, sort_keys=True),
+                 num_updates, "running", provenance.get("package_version"), provenance.get("git_revision"),
+                 provenance.get("torch_version"), now),
+            )
+            job_id = int(cursor.lastrowid)
+            run_ids = []
+            for seed in seeds:
+                cursor = self.conn.execute(
+                    "INSERT INTO runs (job_id, algo, env, seed, config, package_version, git_revision, "
+                    "torch_threads, device, started_at, status) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                    (job_id, algo, env, int(seed), config_json, provenance.get("package_version"),
+                     provenance.get("git_revision"), int(settings["torch_threads"]), str(settings["device"]),
+                     now, "running"),
+                )
+                run_ids.append(int(cursor.lastrowid))
+        return job_id, run_ids
+
+    def record_update(self, job_id: int, run_ids: Sequence[int], update_index: int,
+                      metrics: dict[str, np.ndarray]) -> None:
+        """One curve row per run for update ``update_index`` (0-based), in one transaction."""
+        rows = []
+        for i, run_id in enumerate(run_ids):
+            values = {name: _plain(np.asarray(value)[i]) for name, value in metrics.items()}
+            extra = {name: value for name, value in values.items() if name not in CURVE_COLUMNS}
+            rows.append((run_id, update_index, *[values.get(name) for name in CURVE_COLUMNS],
+                         json.dumps(extra, sort_keys=True) if extra else None))
+        columns = ", ".join(("run_id", "update_index", *CURVE_COLUMNS, "extra"))
+        marks = ", ".join("?" * (len(CURVE_COLUMNS) + 3))
+        with self._sql("write to"), self.conn:
+            self.conn.executemany(f"INSERT OR REPLACE INTO curves ({columns}) VALUES ({marks})", rows)
+            self.conn.execute("UPDATE jobs SET updates_done = ? WHERE job_id = ?", (update_index + 1, job_id))
+            self.conn.execute("UPDATE runs SET updates_done = ? WHERE job_id = ?", (update_index + 1, job_id))
+
+    def save_checkpoint(self, job_id: int, updates_done: int, state: bytes) -> None:
+        with self._sql("write to"), self.conn:
+            self.conn.execute(
+                "INSERT OR REPLACE INTO checkpoints (job_id, updates_done, created_at, state) VALUES (?,?,?,?)",
+                (job_id, updates_done, time.time(), sqlite3.Binary(state)),
+            )
+
+    def finish_job(self, job_id: int, status: str) -> None:
+        """Mark a job and its runs ``status``; a finished job's checkpoint is dropped."""
+        if status not in ("interrupted", "failed", "finished"):
+            raise ValueError(f"status {status!r} is not one of ['failed', 'finished', 'interrupted']")
+        now = time.time()
+        with self._sql("write to"), self.conn:
+            self.conn.execute("UPDATE jobs SET status = ?, ended_at = ? WHERE job_id = ?", (status, now, job_id))
+            self.conn.execute("UPDATE runs SET status = ?, ended_at = ? WHERE job_id = ?", (status, now, job_id))
+            if status == "finished":
+                self.conn.execute("DELETE FROM checkpoints WHERE job_id = ?", (job_id,))
+
+    def reopen_job(self, job_id: int, updates_done: int) -> None:
+        """Continue job ``job_id`` from ``updates_done`` updates: curve rows past it are dropped
+        (they are recomputed identically) and the job is ``running`` again."""
+        with self._sql("write to"), self.conn:
+            self.conn.execute(
+                "DELETE FROM curves WHERE update_index >= ? AND run_id IN (SELECT run_id FROM runs WHERE job_id = ?)",
+                (updates_done, job_id),
+            )
+            for table in ("jobs", "runs"):
+                self.conn.execute(
+                    f"UPDATE {table} SET status = 'running', ended_at = NULL, updates_done = ? WHERE job_id = ?",
+                    (updates_done, job_id),
+                )
+
+    # ---- reading --------------------------------------------------------------------------
+
+    def job(self, job_id: int) -> dict[str, Any] | None:
+        with self._sql("read"):
+            row = self.conn.execute("SELECT * FROM jobs WHERE job_id = ?", (job_id,)).fetchone()
+        return None if row is None else _job_dict(row)
+
+    def jobs(self, algo: str | None = None, env: str | None = None) -> list[dict[str, Any]]:
+        query, args = "SELECT * FROM jobs WHERE 1", []
+        if algo is not None:
+            query, args = query + " AND algo = ?", [*args, algo]
+        if env is not None:
+            query, args = query + " AND env = ?", [*args, env]
+        with self._sql("read"):
+            return [_job_dict(r) for r in self.conn.execute(query + " ORDER BY job_id", args)]
+
+    def run_ids(self, job_id: int) -> list[int]:
+        """The job's run ids, in the order of its seeds."""
+        job = self.job(job_id)
+        if job is None:
+            raise ResultsStoreError(f"{self.path} has no job {job_id}")
+        with self._sql("read"):
+            by_seed = {r["seed"]: r["run_id"] for r in self.conn.execute(
+                "SELECT seed, run_id FROM runs WHERE job_id = ?", (job_id,))}
+        return [by_seed[s] for s in job["seeds"]]
+
+    def runs(self, job_id: int) -> list[dict[str, Any]]:
+        with self._sql("read"):
+            rows = self.conn.execute("SELECT * FROM runs WHERE job_id = ? ORDER BY run_id", (job_id,)).fetchall()
+        return [{**dict(r), "config": json.loads(r["config"])} for r in rows]
+
+    def curve(self, run_id: int) -> list[dict[str, Any]]:
+        """The run's curve rows in update order (``extra`` decoded into the row)."""
+        with self._sql("read"):
+            rows = self.conn.execute("SELECT * FROM curves WHERE run_id = ? ORDER BY update_index",
+                                     (run_id,)).fetchall()
+        out = []
+        for r in rows:
+            row = dict(r)
+            row.update(json.loads(row.pop("extra") or "{}"))
+            out.append(row)
+        return out
+
+    def checkpoint(self, job_id: int) -> tuple[int, bytes] | None:
+        """``(updates_done, state)`` of the job's latest checkpoint, or None."""
+        with self._sql("read"):
+            row = self.conn.execute("SELECT updates_done, state FROM checkpoints WHERE job_id = ?",
+                                    (job_id,)).fetchone()
+        return None if row is None else (int(row[0]), bytes(row[1]))
+
+
+def _job_dict(row: sqlite3.Row) -> dict[str, Any]:
+    job = dict(row)
+    for key in ("seeds", "config", "settings"):
+        job[key] = json.loads(job[key])
+    return job
+
+
+def _plain(value: np.ndarray) -> float | int | None:
+    """A numpy scalar as a Python number for SQLite; NaN as NULL."""
+    item = value.item()
+    if isinstance(item, float) and math.isnan(item):
+        return None
+    return item

@@ -1,0 +1,270 @@
+"""The training runner: S seeds of one agent on one task, recorded in the results store as it goes.
+
+``train`` builds the agent over a natively batched vector env, runs ``collect(); learn()`` per
+update, writes one curve row per seed per update, checkpoints every ``checkpoint_every`` updates,
+and shows a progress bar (env-steps/s over all seeds, mean return). Ctrl-C finishes the update in
+progress, checkpoints it and stops (a second Ctrl-C stops at once, keeping every recorded
+update); ``resume=True`` continues the latest unfinished job of the same configuration from
+its last checkpoint and records the same curve an uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ebo_bench.agents import AGENTS, Agent, make_agent
+from ebo_bench.presets import paper_preset
+from ebo_bench.results import ResultsStore
+from ebo_bench.seeding import check_seeds
+
+
+@dataclasses.dataclass
+class TrainResult:
+    job_id: int
+    run_ids: list[int]
+    seeds: list[int]
+    status: str  # finished | interrupted
+    updates_done: int
+    num_updates: int
+    wall_time_s: float  # this invocation's training time
+    env_steps: int  # this invocation's env steps, all seeds together
+    final_metric: np.ndarray  # per seed: the paper's metric at the last recorded update
+    mean_metric: np.ndarray  # per seed: its mean over every recorded update (area under the curve)
+
+    @property
+    def env_steps_per_second(self) -> float:
+        return self.env_steps / self.wall_time_s if self.wall_time_s > 0 else math.nan
+
+
+class ResumeError(Exception):
+    """``resume=True`` found nothing to continue, or a job that does not match."""
+
+
+def train(
+    algo: str,
+    env: str,
+    seeds: Sequence[int],
+    store: ResultsStore,
+    *,
+    overrides: dict[str, Any] | None = None,
+    total_timesteps: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    gymnax_compat: str | None = None,
+    device: str = "cpu",
+    threads: int = 1,
+    checkpoint_every: int = 10,
+    resume: bool = False,
+    progress: bool = True,
+    on_update: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+) -> TrainResult:
+    """Train ``algo`` on ``env`` for every seed in ``seeds`` at once; see the module docstring.
+
+    Defaults are the paper's preset for the task (budget, env parameters, Gymnax 0.0.x);
+    ``overrides`` are agent settings (e.g. ``{"clip_eps": 0.1}``). ``threads`` is torch's
+    intra-op thread count, set here and recorded with the runs. ``on_update(update_index,
+    metrics)`` is called after each update is recorded.
+    """
+    from envs.core import TaskVectorEnv
+    from envs.registry import task_path
+
+    seeds = check_seeds(seeds)
+    if algo not in AGENTS:
+        raise ValueError(f"unknown agent {algo!r}; valid agents are {sorted(AGENTS)}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
+    device = check_device(device)
+    preset = paper_preset(env)
+    env_kwargs = {**preset.env_kwargs, **(env_kwargs or {})}
+    gymnax_compat = gymnax_compat or preset.gymnax_compat
+    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **(overrides or {})}
+    torch.set_num_threads(threads)
+
+    def make_env(num_envs: int) -> TaskVectorEnv:
+        return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
+
+    agent = make_agent(algo, make_env, seeds, overrides, device)
+    config = {
+        "algo": algo,
+        "env": preset.env,
+        "env_kwargs": env_kwargs,
+        "gymnax_compat": gymnax_compat,
+        "agent": dataclasses.asdict(agent.config),
+        "seed_derivation": "env j of seed s reset with s * 2**20 + j; torch streams from (s, name)",
+    }
+    config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+    settings = {"device": str(device), "torch_threads": threads, "checkpoint_every": checkpoint_every}
+
+    if resume:
+        job_id, run_ids = _resume(store, agent, algo, preset.env, seeds, config_hash, settings)
+    else:
+        job_id, run_ids = store.create_job(algo, preset.env, seeds, config, config_hash, settings,
+                                           agent.num_updates, provenance())
+    return _loop(agent, store, job_id, run_ids, seeds, checkpoint_every, progress, on_update,
+                 f"{algo} {preset.env}")
+
+
+def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[int], config_hash: str,
+            settings: dict[str, Any]) -> tuple[int, list[int]]:
+    candidates = [j for j in store.jobs(algo, env) if j["seeds"] == seeds and j["config_hash"] == config_hash]
+    unfinished = [j for j in candidates if j["status"] != "finished"]
+    if not unfinished:
+        others = [f"job {j['job_id']} ({j['status']}, seeds {_seed_text(j['seeds'])}, "
+                  f"{j['updates_done']}/{j['num_updates']} updates)" for j in store.jobs(algo, env)]
+        why = "the matching job has already finished" if candidates else "no job has this configuration and seeds"
+        raise ResumeError(
+            f"nothing to resume for {algo} on {env} with seeds {_seed_text(seeds)} in {store.path}: {why}. "
+            f"Jobs of {algo} on {env}: {others or 'none'}. Run without --resume to start a new job."
+        )
+    job = unfinished[-1]
+    recorded = {k: job["settings"].get(k) for k in ("device", "torch_threads")}
+    wanted = {k: settings[k] for k in ("device", "torch_threads")}
+    if recorded != wanted:
+        raise ResumeError(
+            f"job {job['job_id']} was trained with device={recorded['device']} and "
+            f"{recorded['torch_threads']} torch thread(s); resume it with --device {recorded['device']} "
+            f"--threads {recorded['torch_threads']} (results depend on both), not {wanted}"
+        )
+    saved = store.checkpoint(job["job_id"])
+    updates_done = 0
+    if saved is not None:
+        updates_done, blob = saved
+        agent.restore(blob)
+    store.reopen_job(job["job_id"], updates_done)
+    return job["job_id"], store.run_ids(job["job_id"])
+
+
+def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], seeds: list[int],
+          checkpoint_every: int, progress: bool, on_update: Callable | None, label: str) -> TrainResult:
+    from tqdm import tqdm
+
+    S = len(seeds)
+    steps_per_update = agent.steps_per_update * S
+    first = agent.update_index
+    stop = _StopRequest()
+    bar = tqdm(total=agent.num_updates * steps_per_update, initial=first * steps_per_update, unit="step",
+               unit_scale=True, desc=label, disable=not progress, dynamic_ncols=True, smoothing=0.1)
+    start = time.perf_counter()
+    status = "interrupted"
+    try:
+        with stop.installed():
+            while agent.update_index < agent.num_updates:
+                update = agent.update_index
+                metrics = agent.collect()
+                metrics.update(agent.learn())
+                metrics["env_steps"] = np.full(S, (update + 1) * agent.steps_per_update, np.int64)
+                metrics["elapsed_s"] = np.full(S, time.perf_counter() - start)
+                store.record_update(job_id, run_ids, update, metrics)
+                bar.set_postfix_str(f"return {np.mean(metrics['paper_metric']):.4g}", refresh=False)
+                bar.update(steps_per_update)
+                if on_update is not None:
+                    on_update(update, metrics)
+                done = agent.update_index
+                if (done % checkpoint_every == 0 or stop.requested) and done < agent.num_updates:
+                    store.save_checkpoint(job_id, done, agent.save())
+                if stop.requested:
+                    break
+            else:
+                status = "finished"
+    except KeyboardInterrupt:
+        status = "interrupted"  # a second Ctrl-C: the update in flight is dropped, the rest is kept
+    except BaseException:
+        status = "failed"
+        raise
+    finally:
+        bar.close()
+        store.finish_job(job_id, status)
+    wall = time.perf_counter() - start
+    curves = [store.curve(run_id) for run_id in run_ids]
+    metric = np.array([[row["paper_metric"] for row in curve] for curve in curves], dtype=np.float64)
+    done = metric.shape[1] if metric.ndim == 2 else 0
+    return TrainResult(
+        job_id=job_id, run_ids=run_ids, seeds=seeds, status=status, updates_done=done,
+        num_updates=agent.num_updates, wall_time_s=wall, env_steps=(done - first) * steps_per_update,
+        final_metric=metric[:, -1] if done else np.full(S, np.nan),
+        mean_metric=metric.mean(1) if done else np.full(S, np.nan),
+    )
+
+
+class _StopRequest:
+    """The first SIGINT asks the loop to stop after the current update; the second raises
+    ``KeyboardInterrupt`` as usual. Outside the main thread signals cannot be caught, and
+    Ctrl-C is a plain ``KeyboardInterrupt``."""
+
+    def __init__(self) -> None:
+        self.requested = False
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.requested = True
+        signal.signal(signal.SIGINT, self._previous)
+        print("\nstopping after this update (Ctrl-C again to stop now)", flush=True)
+
+    def installed(self) -> Any:
+        import contextlib
+
+        @contextlib.contextmanager
+        def scope():
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            self._previous = signal.getsignal(signal.SIGINT)
+            signal.signal(signal.SIGINT, self._handle)
+            try:
+                yield
+            finally:
+                signal.signal(signal.SIGINT, self._previous)
+
+        return scope()
+
+
+def check_device(device: str) -> torch.device:
+    """``cpu`` or ``cuda[:n]`` as a ``torch.device``, or a ``ValueError`` saying what is available."""
+    try:
+        parsed = torch.device(device)
+    except RuntimeError:
+        raise ValueError(f"device {device!r} is not a torch device; valid devices are 'cpu' and 'cuda'") from None
+    if parsed.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r}: CUDA is not available to this torch build "
+                         f"({torch.__version__}); use --device cpu")
+    if parsed.type not in ("cpu", "cuda"):
+        raise ValueError(f"device {device!r} is not supported; valid devices are 'cpu' and 'cuda'")
+    return parsed
+
+
+def provenance() -> dict[str, Any]:
+    """Package version, git revision (``+dirty`` with uncommitted changes; None outside git)
+    and torch version, recorded with every job."""
+    from ebo_bench import __version__
+
+    root = Path(__file__).resolve().parent.parent
+    revision = None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+        revision = head + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"package_version": __version__, "git_revision": revision, "torch_version": torch.__version__}
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    seeds = list(seeds)
+    if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 2:
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds))

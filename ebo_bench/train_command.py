@@ -1,0 +1,103 @@
+"""``ebo-bench train``: train an agent on a task, S seeds at once, into the results database."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ebo_bench.agents import AGENTS
+from ebo_bench.results import DEFAULT_PATH
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"20"`` -> seeds 0..19; ``"3,5,8"`` and ``"10-19"`` (and mixtures) list them."""
+    text = text.strip()
+    if text.isdigit():
+        count = int(text)
+        if count < 1:
+            raise argparse.ArgumentTypeError(f"--seeds {text}: give at least one seed")
+        return list(range(count))
+    seeds: list[int] = []
+    for part in text.split(","):
+        low, dash, high = part.strip().partition("-")
+        if not low.isdigit() or (dash and not high.isdigit()):
+            raise argparse.ArgumentTypeError(
+                f"--seeds {text!r}: give a count (20), a list (3,5,8) or ranges (10-19) of non-negative ints")
+        seeds.extend(range(int(low), int(high) + 1) if dash else [int(low)])
+    if len(set(seeds)) != len(seeds) or not seeds:
+        raise argparse.ArgumentTypeError(f"--seeds {text!r}: seeds must be distinct")
+    return seeds
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(float(text)) if "e" in text.lower() else int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algo", required=True, choices=sorted(AGENTS), help="agent to train")
+    parser.add_argument("--env", required=True, help="Gymnax task id, e.g. CartPole-v1 (see `ebo-bench envs`)")
+    parser.add_argument("--seeds", type=parse_seeds, default=list(range(20)),
+                        help="a count N (seeds 0..N-1), a list 3,5,8 or ranges 10-19 (default: 20)")
+    parser.add_argument("--clip-eps", type=float, default=None,
+                        help="PPO clip range c (ratio and value update; ECPPO clips at c*phi(U)); default 0.2")
+    parser.add_argument("--total-steps", type=_positive_int, default=None,
+                        help="env steps per seed (default: the paper's budget for the task)")
+    parser.add_argument("--gymnax", choices=("0.0.x", "1.0.1"), default=None,
+                        help="Gymnax semantics of the task (default: 0.0.x, the paper's)")
+    parser.add_argument("--bootstrap-truncation", action="store_true",
+                        help="bootstrap truncated episodes from the value of their final observation "
+                             "(needs --gymnax 1.0.1; default: every done is terminal, as the paper)")
+    parser.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
+    parser.add_argument("--threads", type=_positive_int, default=1,
+                        help="torch intra-op threads, recorded with the runs (default: 1, fastest on a "
+                             "busy small machine)")
+    parser.add_argument("--db", default=str(DEFAULT_PATH), help="results database (default: %(default)s)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the latest unfinished job with this configuration from its checkpoint")
+    parser.add_argument("--checkpoint-every", type=_positive_int, default=10, help="updates between checkpoints")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ebo_bench.results import ResultsStore, ResultsStoreError
+    from ebo_bench.runner import ResumeError, train
+
+    overrides = {}
+    if args.clip_eps is not None:
+        overrides["clip_eps"] = args.clip_eps
+    if args.bootstrap_truncation:
+        overrides["bootstrap_truncation"] = True
+    try:
+        with ResultsStore(args.db) as store:
+            result = train(
+                args.algo, args.env, args.seeds, store, overrides=overrides, total_timesteps=args.total_steps,
+                gymnax_compat=args.gymnax, device=args.device, threads=args.threads,
+                checkpoint_every=args.checkpoint_every, resume=args.resume, progress=not args.no_progress,
+            )
+    except (ResultsStoreError, ResumeError, ValueError) as error:
+        print(f"ebo-bench train: {error}", file=sys.stderr)
+        return 2
+    done = f"{result.updates_done}/{result.num_updates} updates"
+    print(f"job {result.job_id} ({args.algo} on {args.env}, {len(result.seeds)} seeds): {result.status}, {done}, "
+          f"{result.wall_time_s:.1f} s, {result.env_steps_per_second:,.0f} env-steps/s, db {args.db}")
+    print(f"paper metric over seeds: final {_mean_sem(result.final_metric)}, "
+          f"mean over training {_mean_sem(result.mean_metric)}")
+    if result.status == "interrupted":
+        print("continue with the same command and --resume")
+        return 130
+    return 0
+
+
+def _mean_sem(values) -> str:
+    import numpy as np
+
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return f"{values.mean():.4g}"
+    return f"{values.mean():.4g} +- {values.std(ddof=1) / np.sqrt(len(values)):.2g} (SEM)"
