@@ -5,7 +5,8 @@ same CPU in the same run, and Gymnasium's own numpy ``CartPoleVectorEnv`` at bat
         [--gymnax-python .venv-gymnax/bin/python] [--json results/env_speed.json]
 
 Gymnax is timed in-process when it imports, else in a subprocess of ``--gymnax-python`` (the
-reference oracle lives in its own environment). Actions are uniform random, drawn before
+reference oracle lives in its own environment); its scan sums the observations, rewards and
+flags so that XLA cannot drop the work a real consumer needs. Actions are uniform random, drawn before
 timing; every env-step counts, resets included (same-step autoreset, as Gymnax).
 """
 
@@ -45,13 +46,15 @@ for task in tasks:
             key, sub = jax.random.split(key)
             obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(sub, n), params)
             def body(carry, _):
-                key, state = carry
+                key, state, total = carry
                 key, k_act, k_step = jax.random.split(key, 3)
                 action = jax.random.randint(k_act, (n,), 0, env.num_actions)
                 out = jax.vmap(env.step, in_axes=(0, 0, 0, None))(jax.random.split(k_step, n), state, action, params)
-                return (key, out[1]), out[2]
-            _, rewards = jax.lax.scan(body, (key, state), None, length=steps)
-            return rewards.sum()
+                # Consume observation, reward and flags: unused outputs would be compiled away.
+                total = total + out[0].sum() + out[2].sum() + out[3].sum() + out[4].sum()
+                return (key, out[1], total), None
+            (_, _, total), _ = jax.lax.scan(body, (key, state, jnp.float32(0)), None, length=steps)
+            return total
         run = jax.jit(run)
         run(jax.random.PRNGKey(0)).block_until_ready()
         calls, start = 0, time.perf_counter()
