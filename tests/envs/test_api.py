@@ -22,6 +22,10 @@ def task_of(gymnax_id):
 @pytest.mark.parametrize("gymnax_id", ALL_TASKS)
 def test_check_env_passes(gymnax_id):
     env = make(gymnax_id)
+    if env.unwrapped.task.max_steps_in_episode == 1:
+        # Gymnasium's checker asserts that the first step does not truncate; a one-step task
+        # (MNISTBandit: terminated and truncated every step, as in Gymnax) gets room for two.
+        env = make(gymnax_id, max_steps_in_episode=2)
     check_env(env.unwrapped, skip_render_check=True)
 
 
