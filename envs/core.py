@@ -39,21 +39,30 @@ GYMNAX_VERSIONS = ("1.0.1", "0.0.x")
 # State helpers: pure functions over frozen dataclasses of batched arrays.
 
 
-def replace_rows(state: Any, index: np.ndarray, rows: Any, owned_unless_in: Any = None) -> Any:
+def replace_rows(state: Any, index: np.ndarray, rows: Any, in_place_unless_shared_with: tuple = ()) -> Any:
     """``state`` with its batch rows ``index`` taken from ``rows``.
 
-    Columns are copied first, except that with ``owned_unless_in`` (the state ``state`` was
-    stepped from) a column that is a fresh array, not one shared with that state, is written
-    in place: a kernel's step returns new arrays for what it changes.
+    Columns are copied first. With ``in_place_unless_shared_with`` (the state ``state`` was
+    stepped from, and the arrays already handed out: reward, flags, observation), a column
+    that shares no memory with any of them is a fresh array of the kernel's step and is
+    written in place instead.
     """
+    in_place = bool(in_place_unless_shared_with)
+    shared = [a for x in in_place_unless_shared_with for a in _arrays(x)]
     updates = {}
     for field in dataclasses.fields(state):
         column = getattr(state, field.name)
-        if owned_unless_in is None or column is getattr(owned_unless_in, field.name):
+        if not in_place or any(np.may_share_memory(column, a) for a in shared):
             column = column.copy()
         column[index] = getattr(rows, field.name)
         updates[field.name] = column
     return dataclasses.replace(state, **updates)
+
+
+def _arrays(x: Any) -> list[np.ndarray]:
+    if isinstance(x, np.ndarray):
+        return [x]
+    return [getattr(x, f.name) for f in dataclasses.fields(x)]
 
 
 def take_rows(state: Any, index: np.ndarray) -> Any:
@@ -375,7 +384,7 @@ class TaskVectorEnv(gym.vector.VectorEnv):
         info: dict[str, Any] = {}
 
         if restart is not None:
-            state = replace_rows(state, restart, fresh, owned_unless_in=self._state)
+            state = replace_rows(state, restart, fresh, (self._state, reward, terminated, truncated, obs))
             obs[restart] = task.observe(fresh)
             reward[restart] = 0
             terminated[restart] = False
@@ -387,7 +396,7 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             info["final_obs"] = obs
             info["_final_obs"] = done
             fresh = self._reset_rows(state, ended)
-            state = replace_rows(state, ended, fresh, owned_unless_in=self._state)
+            state = replace_rows(state, ended, fresh, (self._state, reward, terminated, truncated, obs))
             obs = obs.copy()
             obs[ended] = task.observe(fresh)
             self._ended[:] = False
