@@ -21,8 +21,11 @@ whose rules changed between versions read ``self.gymnax_compat`` too.
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
 import importlib
+import os
+import sys
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -33,6 +36,35 @@ from gymnasium.vector.utils import batch_space
 from envs.random import BatchRandom
 
 GYMNAX_VERSIONS = ("1.0.1", "0.0.x")
+
+
+def keep_freed_memory_for_reuse() -> bool:
+    """Raise glibc's mmap and trim thresholds, once per process (Linux only).
+
+    A batch of observations is megabytes (Pong: 15 MB at 1024 envs). By default glibc serves
+    such blocks with mmap and returns them to the OS when freed, so every step page-faults its
+    arrays back in: measured here, that made Pong 4.5x and MNISTBandit 2.8x slower at batch
+    1024. With the thresholds raised, freed blocks stay in the heap and are reused. Set
+    ``EBO_BENCH_KEEP_MALLOC=1`` to leave the allocator alone.
+    """
+    global _MALLOC_TUNED
+    if _MALLOC_TUNED is not None:
+        return _MALLOC_TUNED
+    _MALLOC_TUNED = False
+    if os.environ.get("EBO_BENCH_KEEP_MALLOC") == "1" or not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        _MALLOC_TUNED = bool(libc.mallopt(m_mmap_threshold, 32 * 2**20)) and bool(
+            libc.mallopt(m_trim_threshold, 512 * 2**20)
+        )
+    except (OSError, AttributeError):  # not glibc
+        pass
+    return _MALLOC_TUNED
+
+
+_MALLOC_TUNED: bool | None = None
 
 
 # --------------------------------------------------------------------------------------
@@ -288,10 +320,11 @@ class TaskVectorEnv(gym.vector.VectorEnv):
 
     ``autoreset_mode``: ``SAME_STEP`` (default, as Gymnax: the step that ends an episode
     returns the next episode's first observation and puts the successor in
-    ``info["final_obs"]``, an array of shape ``(num_envs, *obs_shape)`` valid where
-    ``info["_final_obs"]``), ``NEXT_STEP`` (Gymnasium's default: the step after the end
-    resets, ignoring its action, with reward 0 and both flags False) or ``DISABLED`` (reset
-    ended envs with ``reset(options={"reset_mask": mask})``).
+    ``info["final_obs"]``, an array of shape ``(num_envs, *obs_shape)`` whose rows are the
+    successors where ``info["_final_obs"]`` is True and unspecified elsewhere),
+    ``NEXT_STEP`` (Gymnasium's default: the step after the end resets, ignoring its action,
+    with reward 0 and both flags False) or ``DISABLED`` (reset ended envs with
+    ``reset(options={"reset_mask": mask})``).
     """
 
     def __init__(
@@ -312,6 +345,7 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             valid = [m.value for m in AutoresetMode]
             raise ValueError(f"autoreset_mode={autoreset_mode!r} is not one of {valid}") from None
         self.task = load_task(task, kwargs)
+        keep_freed_memory_for_reuse()
         self.num_envs = int(num_envs)
         self.autoreset_mode = autoreset_mode
         self.metadata = {"autoreset_mode": autoreset_mode, "render_modes": []}
@@ -393,11 +427,14 @@ class TaskVectorEnv(gym.vector.VectorEnv):
 
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
-            info["final_obs"] = obs
+            # Only the ended rows of final_obs are meaningful, so only they are copied (a full
+            # copy of a large batch, e.g. Pong's 15 MB at 1024 envs, would dominate the step).
+            final_obs = np.empty_like(obs)
+            final_obs[ended] = obs[ended]
+            info["final_obs"] = final_obs
             info["_final_obs"] = done
             fresh = self._reset_rows(state, ended)
             state = replace_rows(state, ended, fresh, (self._state, reward, terminated, truncated, obs))
-            obs = obs.copy()
             obs[ended] = task.observe(fresh)
             self._ended[:] = False
         else:

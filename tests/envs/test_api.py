@@ -56,8 +56,11 @@ def rollout(env, actions, seed):
         out["reward"].append(reward)
         out["terminated"].append(terminated)
         out["truncated"].append(truncated)
-        out["final_obs"].append(info.get("final_obs", np.zeros_like(obs)))
-        out["_final_obs"].append(info.get("_final_obs", np.zeros(len(a), bool)))
+        mask = info.get("_final_obs", np.zeros(len(a), bool))
+        final = np.zeros_like(obs)  # rows outside the mask are unspecified: keep only the valid ones
+        final[mask] = info["final_obs"][mask] if mask.any() else 0
+        out["final_obs"].append(final)
+        out["_final_obs"].append(mask)
     return {k: np.stack(v) for k, v in out.items()}
 
 
