@@ -1,0 +1,538 @@
+"""Sweeps: every cell of agents x tasks, S seeds per cell, into one results database.
+
+A *cell* is one agent setting on one task with all its seeds, trained by one ``train`` call
+(seeds are a batch axis). ``run_sweep`` skips the cells the database already holds finished
+with the same configuration, resumes the interrupted ones from their checkpoint, runs the rest
+on a local process pool (default) or as Ray tasks, reports each failure without stopping the
+others, and prints ``cells done/total`` with an estimate of the time left.
+
+Local pool: one spawned process per worker, one torch thread each; every worker opens the
+database itself (SQLite WAL lets one writer commit while the others read; a busy timeout lets
+writers queue). Ray: each cell trains into a scratch database on its node and returns its rows;
+the driver, the only writer, copies them into the database (a cell that was interrupted locally
+travels with its checkpoint and resumes on the node).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import sqlite3
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from ebo_bench.presets import DEFAULT_UPDATES, PAPER_UPDATES, paper_preset
+
+STEPS_PER_UPDATE = 64 * 128  # the paper's PPO rollout per seed (num_envs x num_steps)
+BUSY_TIMEOUT_MS = 600_000  # a writer waits this long for the database lock before giving up
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepAgent:
+    """A named agent setting: a registered agent and its overrides (e.g. ``clip_eps``)."""
+
+    name: str  # e.g. "ecppo-c0.2"
+    algo: str  # a key of ebo_bench.agents.AGENTS
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        return dict(self.overrides)
+
+
+def agent_name(algo: str, clip_eps: float) -> str:
+    """``"ppo-c0.1"``: the leaderboard's name of ``algo`` at clip range ``clip_eps``."""
+    return f"{algo}-c{clip_eps:g}"
+
+
+def parse_agent(name: str) -> SweepAgent:
+    """``"<algo>-c<clip>"`` (e.g. ``ppo-c0.4``, ``laplace-ecppo-c0.2``) as a ``SweepAgent``."""
+    from ebo_bench.agents import AGENTS
+
+    algo, sep, clip = name.rpartition("-c")
+    try:
+        value = float(clip)
+    except ValueError:
+        value = math.nan
+    if not sep or algo not in AGENTS or not value > 0:
+        raise ValueError(f"agent {name!r} is not <algo>-c<clip> with algo one of {sorted(AGENTS)} and clip > 0 "
+                         f"(e.g. ppo-c0.2, ecppo-c0.1); the paper-ppo suite is {list(SUITES['paper-ppo'])}")
+    return SweepAgent(agent_name(algo, value), algo, (("clip_eps", value),))
+
+
+# The paper's main comparison: PPO at c = 0.1, 0.2, 0.4 and Ensemble-ECPPO at c = 0.1, 0.2.
+SUITES: dict[str, tuple[str, ...]] = {
+    "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2"),
+}
+PAPER_SEEDS = 20
+# Rough cost of one update relative to PPO's, for the time-left estimate only.
+COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0}
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    agent: SweepAgent
+    env: str
+    seeds: tuple[int, ...]
+    total_timesteps: int  # per seed
+
+    @property
+    def label(self) -> str:
+        return f"{self.agent.name} on {self.env}"
+
+    @property
+    def num_updates(self) -> int:
+        return self.total_timesteps // STEPS_PER_UPDATE
+
+    @property
+    def work(self) -> float:
+        return self.num_updates * len(self.seeds) * COST_WEIGHT.get(self.agent.algo, 1.0)
+
+
+def scaled_total_timesteps(env: str, budget_scale: float) -> int:
+    """The paper's budget for ``env`` times ``budget_scale``: exactly the paper's at 1, else a
+    whole number of updates (``updates * scale`` rounded half up); a ``ValueError`` below one update."""
+    preset = paper_preset(env)
+    if not budget_scale > 0 or not math.isfinite(budget_scale):
+        raise ValueError(f"--budget-scale must be a positive number, got {budget_scale!r}")
+    if budget_scale == 1:
+        return preset.total_timesteps
+    paper_updates = PAPER_UPDATES.get(preset.env, DEFAULT_UPDATES)
+    updates = int(paper_updates * budget_scale + 0.5)  # rounded half up
+    if updates < 1:
+        raise ValueError(
+            f"--budget-scale {budget_scale:g} gives {preset.env} {paper_updates} x {budget_scale:g} < 1 PPO update; "
+            f"a scale of at least {1 / paper_updates:.4g} gives every task one update or more")
+    return updates * STEPS_PER_UPDATE
+
+
+def plan(agents: Sequence[str] | None = None, envs: Sequence[str] | None = None, seeds: Sequence[int] | None = None,
+         budget_scale: float = 1.0, suite: str = "paper-ppo") -> list[Cell]:
+    """The cells of a sweep, agents outer and tasks inner (the paper's task order)."""
+    from ebo_bench.presets import gymnax_id
+    from envs.registry import TASKS
+
+    if suite not in SUITES:
+        raise ValueError(f"unknown suite {suite!r}; valid suites are {sorted(SUITES)}")
+    chosen = [parse_agent(a) for a in (agents or SUITES[suite])]
+    tasks = [gymnax_id(e) for e in envs] if envs else list(TASKS)
+    seeds = tuple(int(s) for s in (seeds if seeds is not None else range(PAPER_SEEDS)))
+    budgets = {task: scaled_total_timesteps(task, budget_scale) for task in tasks}
+    return [Cell(agent, task, seeds, budgets[task]) for agent in chosen for task in tasks]
+
+
+# ---- what the database already holds --------------------------------------------------
+
+
+def matching_jobs(store: Any, cell: Cell, threads: int = 1, device: str = "cpu") -> list[dict[str, Any]]:
+    """The store's jobs of ``cell``: same agent, task, seeds, budget, agent settings, task
+    parameters and Gymnax semantics, trained with the same device and torch threads."""
+    preset = paper_preset(cell.env)
+    out = []
+    for job in store.jobs(cell.agent.algo, cell.env):
+        config, agent = job["config"], job["config"].get("agent", {})
+        if (job["seeds"] == list(cell.seeds)
+                and agent.get("total_timesteps") == cell.total_timesteps
+                and all(agent.get(k) == v for k, v in cell.agent.overrides)
+                and config.get("env_kwargs") == preset.env_kwargs
+                and config.get("gymnax_compat") == preset.gymnax_compat
+                and job["settings"].get("torch_threads") == threads
+                and job["settings"].get("device") == device):
+            out.append(job)
+    return out
+
+
+def cell_state(store: Any, cell: Cell, threads: int = 1, device: str = "cpu") -> str:
+    """``finished`` (skip it), ``partial`` (resume it) or ``new``."""
+    jobs = matching_jobs(store, cell, threads, device)
+    if any(j["status"] == "finished" for j in jobs):
+        return "finished"
+    return "partial" if jobs else "new"
+
+
+def hardware() -> dict[str, Any]:
+    """This machine, in words: CPU model, logical cores, OS, Python."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": model, "cores": os.cpu_count(), "os": f"{platform.system()} {platform.release()}",
+            "python": platform.python_version()}
+
+
+SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
+    job_id INTEGER PRIMARY KEY REFERENCES jobs(job_id),
+    agent TEXT NOT NULL,        -- the sweep's agent name, e.g. ppo-c0.2
+    launcher TEXT NOT NULL,     -- local | ray
+    hardware TEXT NOT NULL      -- JSON: cpu, cores, os, python of the machine that trained it
+)"""
+
+
+def record_cell(store: Any, job_id: int, agent: str, launcher: str, machine: dict[str, Any]) -> None:
+    """Note which sweep agent, launcher and machine trained ``job_id`` (table ``sweep_cells``)."""
+    with store.conn:
+        store.conn.execute(SWEEP_TABLE)
+        store.conn.execute("INSERT OR REPLACE INTO sweep_cells (job_id, agent, launcher, hardware) VALUES (?,?,?,?)",
+                           (job_id, agent, launcher, json.dumps(machine, sort_keys=True)))
+
+
+def open_store(path: str | Path) -> Any:
+    """A ``ResultsStore`` whose writers wait for the lock instead of failing at once."""
+    from ebo_bench.results import ResultsStore
+
+    store = ResultsStore(path)
+    store.conn.execute(f"PRAGMA busy_timeout = {BUSY_TIMEOUT_MS}")
+    return store
+
+
+# ---- one cell -------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class CellOutcome:
+    index: int
+    status: str  # finished | interrupted | failed | skipped
+    wall_time_s: float = 0.0
+    job_id: int | None = None
+    error: str | None = None
+    job_rows: dict[str, Any] | None = None  # Ray: the job's rows, for the driver to write
+
+
+def _train_cell(cell: Cell, store: Any, resume: bool, threads: int, device: str,
+                on_update: Callable | None) -> Any:
+    from ebo_bench.runner import ResumeError, train
+
+    kwargs = dict(overrides=cell.agent.settings, total_timesteps=cell.total_timesteps, device=device,
+                  threads=threads, progress=False, on_update=on_update)
+    if resume:
+        try:
+            return train(cell.agent.algo, cell.env, list(cell.seeds), store, resume=True, **kwargs)
+        except ResumeError:
+            pass  # e.g. the agent's code changed its configuration since: start afresh
+    return train(cell.agent.algo, cell.env, list(cell.seeds), store, **kwargs)
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _worker_init(threads: int) -> None:
+    import signal
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # idle workers ignore Ctrl-C; a training one stops cleanly
+    torch.set_num_threads(threads)
+
+
+def run_local_cell(index: int, cell: Cell, db: str, resume: bool, threads: int, device: str,
+                   progress_queue: Any = None) -> CellOutcome:
+    """Train one cell into the database at ``db`` (a pool worker's task); never raises."""
+    start = time.perf_counter()
+    try:
+        with open_store(db) as store:
+            on_update = None
+            if progress_queue is not None:
+                def on_update(update: int, metrics: Any) -> None:
+                    progress_queue.put((index, update + 1))
+            result = _train_cell(cell, store, resume, threads, device, on_update)
+            record_cell(store, result.job_id, cell.agent.name, "local", hardware())
+        return CellOutcome(index, result.status, time.perf_counter() - start, result.job_id)
+    except BaseException as error:  # noqa: BLE001 - reported by the driver, the other cells go on
+        return CellOutcome(index, "failed", time.perf_counter() - start,
+                           error=f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=4)}")
+
+
+def run_detached_cell(index: int, cell: Cell, prior: dict[str, Any] | None, threads: int, device: str) -> CellOutcome:
+    """Train one cell into a scratch database (a Ray task) and return its rows; ``prior`` is an
+    unfinished job's rows (with its checkpoint) to resume. Never raises."""
+    start = time.perf_counter()
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+        with tempfile.TemporaryDirectory() as scratch, open_store(Path(scratch) / "cell.db") as store:
+            if prior is not None:
+                import_job(store, prior, keep_ids=True)
+            result = _train_cell(cell, store, prior is not None, threads, device, None)
+            rows = export_job(store, result.job_id)
+        rows["hardware"] = hardware()
+        return CellOutcome(index, result.status, time.perf_counter() - start, result.job_id, job_rows=rows)
+    except BaseException as error:  # noqa: BLE001
+        return CellOutcome(index, "failed", time.perf_counter() - start,
+                           error=f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=4)}")
+
+
+# ---- copying a job between databases (Ray's driver-side writes) ----------------------
+
+
+def export_job(store: Any, job_id: int) -> dict[str, Any]:
+    """Every row of job ``job_id``: ``{"jobs": [...], "runs": [...], "curves": [...], "checkpoints": [...]}``."""
+    conn = store.conn
+
+    def rows(query: str, *args: Any) -> list[dict[str, Any]]:
+        cursor = conn.execute(query, args)
+        names = [d[0] for d in cursor.description]
+        return [dict(zip(names, tuple(r), strict=True)) for r in cursor.fetchall()]
+
+    return {
+        "jobs": rows("SELECT * FROM jobs WHERE job_id = ?", job_id),
+        "runs": rows("SELECT * FROM runs WHERE job_id = ? ORDER BY run_id", job_id),
+        "curves": rows("SELECT c.* FROM curves c JOIN runs r USING (run_id) WHERE r.job_id = ? "
+                       "ORDER BY c.run_id, c.update_index", job_id),
+        "checkpoints": rows("SELECT * FROM checkpoints WHERE job_id = ?", job_id),
+    }
+
+
+def import_job(store: Any, rows: dict[str, Any], keep_ids: bool) -> int:
+    """Write an exported job into ``store`` in one transaction and return its job id there.
+    ``keep_ids``: replace the job of the same id (and its runs, curves, checkpoint) in place;
+    else insert it under new ids."""
+    conn = store.conn
+
+    def insert(table: str, row: dict[str, Any], drop: Sequence[str] = ()) -> int:
+        row = {k: v for k, v in row.items() if k not in drop}
+        names = ", ".join(row)
+        cursor = conn.execute(f"INSERT INTO {table} ({names}) VALUES ({', '.join('?' * len(row))})",
+                              tuple(row.values()))
+        return int(cursor.lastrowid)
+
+    (job,) = rows["jobs"]
+    with conn:
+        if keep_ids:
+            old = job["job_id"]
+            conn.execute("DELETE FROM curves WHERE run_id IN (SELECT run_id FROM runs WHERE job_id = ?)", (old,))
+            conn.execute("DELETE FROM checkpoints WHERE job_id = ?", (old,))
+            conn.execute("DELETE FROM runs WHERE job_id = ?", (old,))
+            conn.execute("DELETE FROM jobs WHERE job_id = ?", (old,))
+            job_id = insert("jobs", job)
+            run_map = {r["run_id"]: insert("runs", r) for r in rows["runs"]}
+        else:
+            job_id = insert("jobs", job, drop=("job_id",))
+            run_map = {r["run_id"]: insert("runs", {**r, "job_id": job_id}, drop=("run_id",)) for r in rows["runs"]}
+        for row in rows["curves"]:
+            insert("curves", {**row, "run_id": run_map[row["run_id"]]})
+        for row in rows["checkpoints"]:
+            insert("checkpoints", {**row, "job_id": job_id})
+    return job_id
+
+
+# ---- the sweep ------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class SweepReport:
+    total: int
+    skipped: int
+    finished: int
+    interrupted: int
+    failed: list[tuple[str, str]]  # (cell label, error)
+    wall_time_s: float
+    outcomes: list[CellOutcome]
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+class _Progress:
+    """``sweep: 12/85 cells done (3 skipped, 1 failed), 40% of the work, ETA 1h02m``."""
+
+    def __init__(self, cells: Sequence[Cell], pending: Sequence[int], done_before: int, out: Any, every_s: float):
+        self.cells, self.out, self.every_s = cells, out, every_s
+        self.total_work = sum(cells[i].work for i in pending) or 1.0
+        self.updates: dict[int, int] = {}
+        self.done = done_before
+        self.skipped = done_before
+        self.failed = 0
+        self.start = time.perf_counter()
+        self.last = -math.inf
+
+    def work_done(self) -> float:
+        return sum(self.cells[i].work * u / max(self.cells[i].num_updates, 1) for i, u in self.updates.items())
+
+    def update(self, index: int, updates_done: int) -> None:
+        self.updates[index] = max(self.updates.get(index, 0), updates_done)
+        self.show()
+
+    def cell_done(self, outcome: CellOutcome) -> None:
+        self.updates[outcome.index] = self.cells[outcome.index].num_updates
+        self.done += 1
+        self.failed += outcome.status == "failed"
+        self.show(force=True)
+
+    def show(self, force: bool = False) -> None:
+        now = time.perf_counter()
+        if self.out is None or (not force and now - self.last < self.every_s):
+            return
+        self.last = now
+        fraction = min(self.work_done() / self.total_work, 1.0)
+        elapsed = now - self.start
+        eta = elapsed * (1 - fraction) / fraction if fraction > 0 else math.inf
+        extra = ", ".join(x for x in (f"{self.skipped} skipped" if self.skipped else "",
+                                      f"{self.failed} failed" if self.failed else "") if x)
+        print(f"sweep: {self.done}/{len(self.cells)} cells done{f' ({extra})' if extra else ''}, "
+              f"{100 * fraction:.0f}% of the work, elapsed {_duration(elapsed)}, ETA {_duration(eta)}",
+              file=self.out, flush=True)
+
+
+def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = None, launcher: str = "local",
+              address: str | None = None, threads: int = 1, device: str = "cpu", out: Any = sys.stdout,
+              progress_every_s: float = 10.0) -> SweepReport:
+    """Run every cell not already finished in ``db``; see the module docstring."""
+    if launcher not in ("local", "ray"):
+        raise ValueError(f"launcher {launcher!r} is not one of ['local', 'ray']")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    start = time.perf_counter()
+    with open_store(db) as store:  # creates the database before any worker opens it
+        states = [cell_state(store, cell, threads, device) for cell in cells]
+    outcomes = [CellOutcome(i, "skipped") for i, s in enumerate(states) if s == "finished"]
+    pending = [i for i, s in enumerate(states) if s != "finished"]
+    progress = _Progress(cells, pending, len(outcomes), out, progress_every_s)
+    if out is not None:
+        print(f"sweep: {len(cells)} cells, {len(outcomes)} already finished in {db}, "
+              f"{sum(s == 'partial' for s in states)} to resume, {sum(s == 'new' for s in states)} new; "
+              f"launcher {launcher}" + (f", {min(workers, len(pending))} worker(s)" if launcher == "local" else ""),
+              file=out, flush=True)
+    if pending:
+        resume = {i: states[i] == "partial" for i in pending}
+        if launcher == "local":
+            outcomes += _run_local(cells, pending, resume, str(db), workers, threads, device, progress)
+        else:
+            outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
+    outcomes.sort(key=lambda o: o.index)
+    failed = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "failed"]
+    report = SweepReport(len(cells), sum(o.status == "skipped" for o in outcomes),
+                         sum(o.status == "finished" for o in outcomes),
+                         sum(o.status == "interrupted" for o in outcomes), failed, time.perf_counter() - start,
+                         outcomes)
+    if out is not None:
+        for label, error in failed:
+            print(f"sweep: FAILED {label}: {error.splitlines()[0] if error else ''}", file=out, flush=True)
+    return report
+
+
+def _run_local(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, bool], db: str, workers: int,
+               threads: int, device: str, progress: _Progress) -> list[CellOutcome]:
+    import concurrent.futures as futures
+    import multiprocessing
+    import queue as queue_module
+    from multiprocessing.managers import SyncManager
+
+    context = multiprocessing.get_context("spawn")
+    manager = SyncManager(ctx=context)
+    manager.start(_ignore_sigint)  # the progress queue outlives a Ctrl-C
+    updates = manager.Queue()
+    outcomes: list[CellOutcome] = []
+    remaining = list(pending)
+    try:
+        while remaining:  # a worker that dies breaks the pool: the cells it held fail, the rest go on
+            with futures.ProcessPoolExecutor(min(workers, len(remaining)), mp_context=context,
+                                             initializer=_worker_init, initargs=(threads,)) as pool:
+                running = {pool.submit(run_local_cell, i, cells[i], db, resume[i], threads, device, updates): i
+                           for i in remaining}
+                remaining = []
+                try:
+                    while running:
+                        done, _ = futures.wait(running, timeout=1.0, return_when=futures.FIRST_COMPLETED)
+                        _drain(updates, progress, queue_module)
+                        for future in done:
+                            index = running.pop(future)
+                            try:
+                                outcome = future.result()
+                            except futures.process.BrokenProcessPool as error:
+                                outcome = CellOutcome(index, "failed", error=f"worker process died: {error}")
+                                remaining = [i for i in running.values() if i != index]
+                                for other in running:
+                                    other.cancel()
+                                running = {}
+                            outcomes.append(outcome)
+                            progress.cell_done(outcome)
+                            if outcome.status == "failed" and progress.out is not None:
+                                print(f"sweep: {cells[index].label} failed: {outcome.error.splitlines()[0]}",
+                                      file=progress.out, flush=True)
+                except KeyboardInterrupt:
+                    for future in running:
+                        future.cancel()
+                    if progress.out is not None:
+                        print("\nsweep: stopping; cells in progress checkpoint after their current update. "
+                              "Run the same command again to resume.", file=progress.out, flush=True)
+                    for future, index in running.items():
+                        if not future.cancelled():
+                            try:
+                                outcomes.append(future.result())
+                            except Exception as error:  # noqa: BLE001
+                                outcomes.append(CellOutcome(index, "interrupted", error=str(error)))
+                    raise
+    finally:
+        manager.shutdown()
+    return outcomes
+
+
+def _drain(updates: Any, progress: _Progress, queue_module: Any) -> None:
+    while True:
+        try:
+            index, done = updates.get_nowait()
+        except (queue_module.Empty, EOFError, OSError):
+            return
+        progress.update(index, done)
+
+
+def _run_ray(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, bool], db: str, address: str | None,
+             threads: int, device: str, progress: _Progress) -> list[CellOutcome]:
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--launcher ray needs Ray: pip install 'ebo-bench[cluster]'") from None
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=threads, num_gpus=1 if device.startswith("cuda") else 0)(run_detached_cell)
+    with open_store(db) as store:
+        priors = {}
+        for i in pending:
+            unfinished = [j for j in matching_jobs(store, cells[i], threads, device) if j["status"] != "finished"]
+            priors[i] = export_job(store, unfinished[-1]["job_id"]) if resume[i] and unfinished else None
+    refs = {task.remote(i, cells[i], priors[i], threads, device): i for i in pending}
+    outcomes = []
+    with open_store(db) as store:
+        while refs:
+            ready, _ = ray.wait(list(refs), num_returns=1)
+            index = refs.pop(ready[0])
+            try:
+                outcome = ray.get(ready[0])
+            except Exception as error:  # noqa: BLE001 - the node died, the task was cancelled
+                outcome = CellOutcome(index, "failed", error=f"{type(error).__name__}: {error}")
+            if outcome.job_rows is not None:
+                machine = outcome.job_rows.pop("hardware")
+                keep = priors[index] is not None and priors[index]["jobs"][0]["job_id"] == outcome.job_rows["jobs"][0][
+                    "job_id"]
+                try:
+                    outcome.job_id = import_job(store, outcome.job_rows, keep_ids=keep)
+                    record_cell(store, outcome.job_id, cells[index].agent.name, "ray", machine)
+                except sqlite3.Error as error:
+                    outcome = CellOutcome(index, "failed", outcome.wall_time_s, error=f"writing its results: {error}")
+                outcome.job_rows = None
+            outcomes.append(outcome)
+            progress.cell_done(outcome)
+    return outcomes

@@ -1,0 +1,88 @@
+"""``ebo-bench sweep``: every agent x task cell of a suite, S seeds per cell, into the results database."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from ebo_bench.results import DEFAULT_PATH
+from ebo_bench.sweep import PAPER_SEEDS, SUITES
+from ebo_bench.train_command import parse_seeds
+
+
+def _scale(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--budget-scale {text!r} is not a number") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"--budget-scale {text!r} must be a positive number (1 = the paper's budgets)")
+    return value
+
+
+def _workers(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"--workers {text!r} is not a positive integer")
+    return int(text)
+
+
+def _names(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--suite", choices=sorted(SUITES), default="paper-ppo",
+                        help="agent set: paper-ppo = " + ", ".join(SUITES["paper-ppo"]) + " (default)")
+    parser.add_argument("--algos", type=_names, default=None,
+                        help="comma-separated agents <algo>-c<clip> (default: the suite's), e.g. ppo-c0.2,ecppo-c0.2")
+    parser.add_argument("--envs", type=_names, default=None,
+                        help="comma-separated Gymnax task ids (default: all 17, see `ebo-bench envs`)")
+    parser.add_argument("--seeds", type=parse_seeds, default=list(range(PAPER_SEEDS)),
+                        help=f"a count N (seeds 0..N-1), a list 3,5,8 or ranges 10-19 (default: {PAPER_SEEDS})")
+    parser.add_argument("--budget-scale", type=_scale, default=1.0,
+                        help="multiply every task's paper budget (whole PPO updates, at least one); "
+                             "default 1 = the paper's budgets")
+    parser.add_argument("--db", default=str(DEFAULT_PATH), help="results database (default: %(default)s)")
+    parser.add_argument("--workers", type=_workers, default=None,
+                        help=f"local worker processes, one torch thread each (default: the cores, {os.cpu_count()})")
+    parser.add_argument("--launcher", choices=("local", "ray"), default="local",
+                        help="local process pool (default) or one Ray task per cell (extra `cluster`)")
+    parser.add_argument("--address", default=None, help="Ray cluster address (default: start or find a local one)")
+    parser.add_argument("--device", default="cpu", help="torch device of every cell: cpu (default) or cuda")
+    parser.add_argument("--dry-run", action="store_true", help="list the cells and what would be done, run nothing")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ebo_bench.results import ResultsStoreError
+    from ebo_bench.sweep import cell_state, open_store, plan, run_sweep
+
+    try:
+        cells = plan(args.algos, args.envs, args.seeds, args.budget_scale, args.suite)
+    except ValueError as error:
+        print(f"ebo-bench sweep: {error}", file=sys.stderr)
+        return 2
+    if args.address and args.launcher != "ray":
+        print("ebo-bench sweep: --address needs --launcher ray", file=sys.stderr)
+        return 2
+    try:
+        if args.dry_run:
+            with open_store(args.db) as store:
+                for cell in cells:
+                    state = cell_state(store, cell, 1, args.device)
+                    print(f"{cell.label}: {len(cell.seeds)} seeds, {cell.num_updates} updates "
+                          f"({cell.total_timesteps} steps per seed): {state}")
+            return 0
+        report = run_sweep(cells, args.db, workers=args.workers, launcher=args.launcher, address=args.address,
+                           device=args.device)
+    except (ResultsStoreError, RuntimeError, ValueError) as error:
+        print(f"ebo-bench sweep: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ebo-bench sweep: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    print(f"sweep: {report.total} cells: {report.skipped} skipped (already finished), {report.finished} trained, "
+          f"{report.interrupted} interrupted, {len(report.failed)} failed, {report.wall_time_s:.0f} s; db {args.db}")
+    if report.failed:
+        return 1
+    return 130 if report.interrupted else 0
