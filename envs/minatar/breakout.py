@@ -14,6 +14,7 @@ except that its ``terminal`` state flag also holds the time limit).
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -25,12 +26,21 @@ FULL_ACTION_SET = np.array([0, 1, 2, 3, 4, 5])
 MINIMAL_ACTION_SET = np.array([0, 1, 3])
 LEFT, RIGHT = 1, 3
 
-# Ball directions 0..3 = up-left, up-right, down-right, down-left.
-DIR_DX = np.array([-1, 1, 1, -1])
-DIR_DY = np.array([-1, -1, 1, 1])
-BOUNCE_X = np.array([1, 0, 3, 2])  # off a side wall
-BOUNCE_Y = np.array([3, 2, 1, 0])  # off the ceiling, a brick, or the paddle where it was
-BOUNCE_PADDLE_MOVED = np.array([2, 3, 0, 1])  # off the paddle where it moved to
+# Ball directions 0..3 = up-left, up-right, down-right, down-left. MinAtar's bounce tables
+# ([1, 0, 3, 2] off a side wall, [3, 2, 1, 0] off the ceiling, a brick or the paddle where it
+# was, [2, 3, 0, 1] off the paddle where it moved to) each reverse the horizontal and/or the
+# vertical heading, so a frame's bounces compose into one lookup:
+# BOUNCE[dir, reverse_x, reverse_y], used flat as BOUNCE_FLAT[4 * dir + 2 * reverse_x + reverse_y].
+DIR_DX = np.array([-1, 1, 1, -1], np.int32)
+DIR_DY = np.array([-1, -1, 1, 1], np.int32)
+BOUNCE = np.array([[[0, 3], [1, 2]], [[1, 2], [0, 3]], [[2, 1], [3, 0]], [[3, 0], [2, 1]]], np.int32)
+BOUNCE_FLAT = BOUNCE.reshape(16)
+# CLAMP[x + 1] for x in -1..10: the column the ball can occupy.
+CLAMP = np.clip(np.arange(-1, 11), 0, 9).astype(np.int32)
+# PADDLE_AFTER[code, pos]: the paddle's column after MinAtar action `code` (walls stop it).
+PADDLE_AFTER = np.tile(np.arange(10), (6, 1)).astype(np.int32)
+PADDLE_AFTER[LEFT] = np.maximum(np.arange(10) - 1, 0)
+PADDLE_AFTER[RIGHT] = np.minimum(np.arange(10) + 1, 9)
 
 # (y, x) of each side the ball can start from, and its direction (down, away from the wall).
 START_X = np.array([0, 9])
@@ -65,11 +75,6 @@ def initial_bricks(n: int) -> np.ndarray:
     return bricks
 
 
-def move_paddle(pos: np.ndarray, action: np.ndarray) -> np.ndarray:
-    """One column left or right, stopping at the walls."""
-    return np.clip(pos - (action == LEFT) + (action == RIGHT), 0, 9).astype(np.int32)
-
-
 class Breakout(Task):
     gymnax_id = "Breakout-MinAtar"
     Params = Params
@@ -79,7 +84,7 @@ class Breakout(Task):
     observation_low = 0.0
     observation_high = 1.0
 
-    def __init__(self, gymnax_compat: str = "1.0.1", **params):
+    def __init__(self, gymnax_compat: str = "1.0.1", **params: Any):
         super().__init__(gymnax_compat, **params)
         self.action_set = MINIMAL_ACTION_SET if self.params.use_minimal_action_set else FULL_ACTION_SET
         self.num_actions = len(self.action_set)
@@ -122,23 +127,19 @@ class Breakout(Task):
         n = len(action)
         envs = np.arange(n)
         # The paddle moves first; the ball then tests against both paddle positions.
-        pos = move_paddle(state.pos, self.action_set[action])
-        # Copies: the vector env writes reset rows into a stepped state's own arrays in place.
-        last_x, last_y = state.ball_x.copy(), state.ball_y.copy()
+        pos = PADDLE_AFTER[self.action_set[action], state.pos]
+        last_x, last_y = state.ball_x, state.ball_y
+        heading_x, heading_y = DIR_DX[state.ball_dir], DIR_DY[state.ball_dir]
 
-        ball_dir = state.ball_dir
-        new_x = state.ball_x + DIR_DX[ball_dir]
-        new_y = state.ball_y + DIR_DY[ball_dir]
-
-        # Side walls: clamp and reflect horizontally.
-        side_wall = (new_x < 0) | (new_x > 9)
-        new_x = np.clip(new_x, 0, 9)
-        ball_dir = np.where(side_wall, BOUNCE_X[ball_dir], ball_dir)
+        # Side walls: clamp the column and reverse horizontally.
+        aim_x = state.ball_x + heading_x
+        new_x = CLAMP[aim_x + 1]
+        side_wall = aim_x != new_x
 
         # MinAtar's chain: if ceiling / elif brick / elif bottom row.
+        new_y = state.ball_y + heading_y
         ceiling = new_y < 0
         new_y = np.maximum(new_y, 0)
-        ball_dir = np.where(ceiling, BOUNCE_Y[ball_dir], ball_dir)
 
         # Brick: only the first frame inside a brick cell breaks it (the `strike` debounce).
         cell = np.minimum(new_y, 9) * 10 + new_x  # Gymnax's gather clamps out-of-range rows
@@ -147,8 +148,6 @@ class Breakout(Task):
         hit = strike_toggle & ~state.strike
         bricks = bricks.copy()
         bricks[envs[hit], cell[hit]] = 0
-        new_y = np.where(hit, last_y, new_y)
-        ball_dir = np.where(hit, BOUNCE_Y[ball_dir], ball_dir)
 
         # Bottom row: refill the bricks if none are left, then bounce off the paddle where it
         # was (straight back) or where it moved to (sideways), else the ball is lost.
@@ -157,20 +156,23 @@ class Breakout(Task):
         refill = at_bottom[~bricks[at_bottom].any(axis=1)]
         bricks.reshape(n, 10, 10)[refill, 1:4, :] = 1
         paddle_was_there = bottom & (state.ball_x == pos)
-        ball_dir = np.where(paddle_was_there, BOUNCE_Y[ball_dir], ball_dir)
         paddle_moved_there = bottom & ~paddle_was_there & (new_x == pos)
-        ball_dir = np.where(paddle_moved_there, BOUNCE_PADDLE_MOVED[ball_dir], ball_dir)
-        new_y = np.where(paddle_was_there | paddle_moved_there, last_y, new_y)
         terminated = bottom & ~paddle_was_there & ~paddle_moved_there
 
+        # A bounce off a brick or the paddle puts the ball back on the row it came from.
+        back = hit | paddle_was_there | paddle_moved_there
+        new_y = np.where(back, last_y, new_y)
+        reverse_x, reverse_y = side_wall ^ paddle_moved_there, ceiling | back
+        ball_dir = BOUNCE_FLAT[4 * state.ball_dir + 2 * reverse_x + reverse_y]
+
         time = state.time + np.int32(1)
-        terminal = terminated.copy()
+        terminal = terminated
         if self.time_limit_in_terminal:
-            terminal |= time >= self.params.max_steps_in_episode
+            terminal = terminated | (time >= self.params.max_steps_in_episode)
         next_state = State(
-            ball_y=new_y.astype(np.int32),
-            ball_x=new_x.astype(np.int32),
-            ball_dir=ball_dir.astype(np.int32),
+            ball_y=new_y.astype(np.int32, copy=False),
+            ball_x=new_x.astype(np.int32, copy=False),
+            ball_dir=ball_dir,
             pos=pos,
             brick_map=bricks.reshape(n, 10, 10),
             strike=strike_toggle,
@@ -185,9 +187,9 @@ class Breakout(Task):
         n = len(state.pos)
         obs = np.zeros((n, 100, 4), np.float32)
         obs[:, :, 3] = state.brick_map.reshape(n, 100)
-        flat = obs.reshape(n, 400)
-        envs = np.arange(n)
-        flat[envs, (90 + state.pos) * 4] = 1
-        flat[envs, (state.ball_y * 10 + state.ball_x) * 4 + 1] = 1
-        flat[envs, (state.last_y * 10 + state.last_x) * 4 + 2] = 1
+        flat = obs.reshape(-1)
+        first = np.arange(0, 400 * n, 400)  # each env's first element
+        flat[first + (90 + state.pos) * 4] = 1
+        flat[first + (state.ball_y * 10 + state.ball_x) * 4 + 1] = 1
+        flat[first + (state.last_y * 10 + state.last_x) * 4 + 2] = 1
         return obs.reshape(n, 10, 10, 4)

@@ -19,6 +19,7 @@ keeps two rules of Gymnax 0.0.6-1.0.0: a first wave of 28 aliens (columns 2-8; l
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,15 @@ LEFT, RIGHT, FIRE = 1, 3, 5
 
 COLUMNS = np.arange(10)
 ROWS = np.arange(10)
-# The slowest a wave can be made by ramping (MinAtar: `enemy_move_interval > 6`).
+# CANNON_AFTER[code, pos]: the cannon's column after MinAtar action `code` (walls stop it).
+CANNON_AFTER = np.tile(COLUMNS, (6, 1)).astype(np.int32)
+CANNON_AFTER[LEFT] = np.maximum(COLUMNS - 1, 0)
+CANNON_AFTER[RIGHT] = np.minimum(COLUMNS + 1, 9)
+# SHOOTER_RANK[pos, column]: Gymnax's search order for the shooting alien, nearest column to
+# the cannon first, ties to the lower column (a stable argsort of |column - pos|).
+SHOOTER_RANK = np.abs(COLUMNS[None] - COLUMNS[:, None]) * 10 + COLUMNS[None]
+_ONES = np.ones(100, np.float32)
+# Ramping makes waves faster only while `enemy_move_interval > 6` (MinAtar).
 FASTEST_MOVE_INTERVAL = 6
 
 
@@ -69,36 +78,53 @@ def wave(n: int, last_column: int) -> np.ndarray:
     return aliens
 
 
+def count(maps: np.ndarray) -> np.ndarray:
+    """Occupied cells per env of 0/1 maps (m, 10, 10), as float32. A matrix-vector product:
+    several times faster than a row sum over 100-cell rows, and exact for integer counts."""
+    return maps.reshape(len(maps), 100) @ _ONES
+
+
 def move_bullets(f_bullet_map: np.ndarray, e_bullet_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Friendly bullets one row up, enemy bullets one row down; those leaving the screen go
-    (Gymnax: a roll with the wrapped row zeroed)."""
+    (Gymnax: a roll with the wrapped row zeroed). One contiguous shift of the whole batch by
+    a row: the rows it carries across envs are the ones zeroed."""
     f_moved = np.empty_like(f_bullet_map)
-    f_moved[:, :9] = f_bullet_map[:, 1:]
+    f_moved.reshape(-1)[:-10] = f_bullet_map.reshape(-1)[10:]
     f_moved[:, 9] = 0
     e_moved = np.empty_like(e_bullet_map)
-    e_moved[:, 1:] = e_bullet_map[:, :9]
+    e_moved.reshape(-1)[10:] = e_bullet_map.reshape(-1)[:-10]
     e_moved[:, 0] = 0
     return f_moved, e_moved
 
 
+def _roll_permutation(shift: int, axis: int) -> np.ndarray:
+    cells = np.arange(100).reshape(10, 10)
+    return np.roll(cells, shift, axis=axis).ravel()
+
+
+# Where each cell of a 10x10 map comes from after a march step: one column left, one column
+# right, one row down. Gymnax rolls the map, so what leaves one edge enters at the other.
+MARCH_LEFT, MARCH_RIGHT, MARCH_DOWN = 0, 1, 2
+MARCH_SOURCE = np.stack([_roll_permutation(-1, 1), _roll_permutation(1, 1), _roll_permutation(1, 0)])
+
+
 def march(aliens: np.ndarray, alien_dir: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One alien move of the envs given: sideways, or down a row (with Gymnax's wrap-around roll)
-    and turned round when an alien meets the wall it heads for. Returns the aliens, their
-    direction and whether a wall was met."""
+    """One alien move of the envs given: sideways, or down a row and turned round when an
+    alien meets the wall it heads for. Returns the aliens, their direction and whether a wall
+    was met."""
     wall = ((aliens[:, :, 0].any(axis=1) & (alien_dir < 0))
             | (aliens[:, :, 9].any(axis=1) & (alien_dir > 0)))
-    alien_dir = np.where(wall, -alien_dir, alien_dir)
-    sideways = np.where((alien_dir > 0)[:, None, None], np.roll(aliens, 1, axis=2), np.roll(aliens, -1, axis=2))
-    moved = np.where(wall[:, None, None], np.roll(aliens, 1, axis=1), sideways)
-    return moved, alien_dir.astype(np.int32), wall
+    alien_dir = np.where(wall, -alien_dir, alien_dir).astype(np.int32)
+    move = np.where(wall, MARCH_DOWN, np.where(alien_dir > 0, MARCH_RIGHT, MARCH_LEFT))
+    source = MARCH_SOURCE[move] + (np.arange(len(move)) * 100)[:, None]
+    return aliens.reshape(-1)[source].reshape(aliens.shape), alien_dir, wall
 
 
 def nearest_alien(aliens: np.ndarray, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The shooter of each env given: in the occupied column nearest the cannon (ties: the lower
     column), its lowest alien. Returns (exists, row, column)."""
-    occupied = aliens.any(axis=1)  # (m, 10) columns
-    order = np.abs(COLUMNS - pos[:, None]) * 10 + COLUMNS
-    column = np.where(occupied, order, 1000).argmin(axis=1)
+    occupied = aliens.max(axis=1) > 0  # (m, 10) columns
+    column = np.where(occupied, SHOOTER_RANK[pos], 1000).argmin(axis=1)
     envs = np.arange(len(pos))
     row = (aliens[envs, :, column] * ROWS).max(axis=1).astype(np.int64)
     return occupied[envs, column], row, column
@@ -114,7 +140,7 @@ class SpaceInvaders(Task):
     observation_high = 1.0
     deterministic = True
 
-    def __init__(self, gymnax_compat: str = "1.0.1", **params):
+    def __init__(self, gymnax_compat: str = "1.0.1", **params: Any):
         super().__init__(gymnax_compat, **params)
         self.action_set = MINIMAL_ACTION_SET if self.params.use_minimal_action_set else FULL_ACTION_SET
         self.num_actions = len(self.action_set)
@@ -168,7 +194,7 @@ class SpaceInvaders(Task):
         # Cannon: fire from where it stands (if cooled down), then move.
         fire = (action == FIRE) & (state.shot_timer == 0)
         shot_timer = np.where(fire, np.int32(p.shot_cool_down), state.shot_timer)
-        pos = np.clip(state.pos - (action == LEFT) + (action == RIGHT), 0, 9).astype(np.int32)
+        pos = CANNON_AFTER[action, state.pos]
 
         # Bullets move; the new friendly bullet is already one row up. An enemy bullet on the
         # bottom row hits the cannon.
@@ -178,46 +204,44 @@ class SpaceInvaders(Task):
         terminal = state.terminal | (e_bullets[envs, 9, hit_column] != 0)
 
         # Aliens: an alien on the cannon's cell ends the game, before and after they move.
-        aliens = state.alien_map
-        terminal |= aliens[envs, 9, pos] != 0
+        terminal |= state.alien_map[envs, 9, pos] != 0
         moves = np.flatnonzero(state.alien_move_timer == 0)
+        marching = state.alien_map[moves]
         alien_move_timer = state.alien_move_timer.copy()
-        alien_move_timer[moves] = np.minimum(
-            np.count_nonzero(aliens[moves].reshape(len(moves), 100), axis=1),
-            state.enemy_move_interval[moves],
-        )
-        aliens = aliens.copy()
+        alien_move_timer[moves] = np.minimum(count(marching).astype(np.int32), state.enemy_move_interval[moves])
         alien_dir = state.alien_dir.copy()
-        aliens[moves], alien_dir[moves], wall = march(aliens[moves], alien_dir[moves])
+        marched, alien_dir[moves], wall = march(marching, alien_dir[moves])
+        aliens = state.alien_map.copy()
+        aliens[moves] = marched
         # Meeting a wall with an alien on the bottom row ends the game too.
-        terminal[moves] |= (wall & state.alien_map[moves, 9].any(axis=1)) | (aliens[moves, 9, pos[moves]] != 0)
+        bottom_at_wall = wall & (marching[:, 9].max(axis=1) > 0)
+        terminal[moves] |= bottom_at_wall | (marched[np.arange(len(moves)), 9, pos[moves]] != 0)
 
         # Every enemy_shot_interval frames the alien nearest the cannon fires (from its cell).
-        shots = np.flatnonzero(state.alien_shot_timer == 0)
-        alien_shot_timer = np.where(state.alien_shot_timer == 0, np.int32(p.enemy_shot_interval),
-                                    state.alien_shot_timer)
+        shooting = state.alien_shot_timer == 0
+        shots = np.flatnonzero(shooting)
+        alien_shot_timer = np.where(shooting, np.int32(p.enemy_shot_interval), state.alien_shot_timer)
         exists, row, column = nearest_alien(aliens[shots], pos[shots])
         e_bullets[shots[exists], row[exists], column[exists]] = 1
 
         # A friendly bullet on an alien's cell destroys both.
         kills = aliens * f_bullets
-        reward = kills.reshape(n, 100).sum(axis=1, dtype=np.float32)
+        reward = count(kills)
         aliens -= kills
         f_bullets -= kills
 
         # Timers, and a new (faster) wave where this one was cleared.
-        shot_timer = shot_timer - (shot_timer > 0)
+        shot_timer -= shot_timer > 0
         alien_move_timer -= 1
-        alien_shot_timer = alien_shot_timer - 1
-        cleared = ~aliens.reshape(n, 100).any(axis=1)
+        alien_shot_timer -= 1
+        cleared = count(aliens) == 0
         ramp = cleared & (state.enemy_move_interval > FASTEST_MOVE_INTERVAL) & state.ramping
         aliens[cleared, 0:4, 2:8] = 1
 
         time = state.time + np.int32(1)
-        # A separate array: the vector env writes reset rows into a stepped state in place.
-        terminated = terminal.copy()
+        terminated = terminal
         if self.time_limit_in_terminal:
-            terminal |= time >= p.max_steps_in_episode
+            terminal = terminal | (time >= p.max_steps_in_episode)
         next_state = State(
             pos=pos,
             f_bullet_map=f_bullets,
@@ -226,9 +250,9 @@ class SpaceInvaders(Task):
             alien_dir=alien_dir,
             enemy_move_interval=state.enemy_move_interval - ramp,
             alien_move_timer=alien_move_timer,
-            alien_shot_timer=alien_shot_timer.astype(np.int32),
+            alien_shot_timer=alien_shot_timer,
             ramp_index=state.ramp_index + ramp,
-            shot_timer=shot_timer.astype(np.int32),
+            shot_timer=shot_timer,
             ramping=state.ramping,
             time=time,
             terminal=terminal,
@@ -245,5 +269,5 @@ class SpaceInvaders(Task):
         np.copyto(obs[:, :, 3], aliens, where=~moving_left)
         obs[:, :, 4] = state.f_bullet_map.reshape(n, 100)
         obs[:, :, 5] = state.e_bullet_map.reshape(n, 100)
-        obs.reshape(n, 600)[np.arange(n), (90 + state.pos) * 6] = 1
+        obs.reshape(-1)[np.arange(0, 600 * n, 600) + (90 + state.pos) * 6] = 1
         return obs.reshape(n, 10, 10, 6)

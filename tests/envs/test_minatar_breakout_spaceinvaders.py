@@ -92,6 +92,20 @@ def test_breakout_start_side_is_a_fair_coin_across_envs_and_episodes(breakout):
     assert stats.chi2_contingency(pairs).pvalue > 1e-4
 
 
+def test_breakout_start_sides_match_gymnax_recorded_resets(breakout):
+    # Every episode start Gymnax recorded (time 0) against as many port resets.
+    sides = []
+    for name in ("Breakout-MinAtar", "Breakout-MinAtar__full_action_set", "Breakout-MinAtar__tracker"):
+        _, state, _ = fixture(name)
+        sides.append(state["ball_x"][state["time"] == 0] == 0)
+    gymnax_left = np.concatenate(sides)
+    assert len(gymnax_left) > 500
+    ours = breakout.reset(BatchRandom(2024, len(gymnax_left))).ball_x == 0
+    table = [[gymnax_left.sum(), (~gymnax_left).sum()], [ours.sum(), (~ours).sum()]]
+    assert stats.chi2_contingency(table).pvalue > 1e-4
+    assert stats.binomtest(int(gymnax_left.sum()), len(gymnax_left), 0.5).pvalue > 1e-4
+
+
 def test_breakout_different_seeds_give_different_starts(breakout):
     a = breakout.reset(BatchRandom(1, 256)).ball_x
     b = breakout.reset(BatchRandom(2, 256)).ball_x
@@ -356,8 +370,8 @@ def test_bad_parameters_name_the_value(gymnax_id, bad):
 
 @pytest.mark.parametrize("gymnax_id", ["Breakout-MinAtar", "SpaceInvaders-MinAtar"])
 def test_step_leaves_its_input_state_alone_under_autoreset(gymnax_id):
-    # The vector env writes reset rows into a stepped state's own arrays in place, so a step
-    # must return fresh arrays and none shared between fields.
+    # The vector env writes reset rows into a stepped state's arrays in place where they share
+    # no memory with the state it was stepped from (these kernels reuse some input arrays).
     env = make_vec(gymnax_id, 32)
     env.reset(seed=4)
     task = env.unwrapped.task
