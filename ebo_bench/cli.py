@@ -12,6 +12,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "envs": ("ebo_bench.env_listing", "list every registered task and its spaces"),
     "train": ("ebo_bench.train_command", "train an agent on a task, S seeds at once"),
     "tabular": ("ebo_bench.tabular.command", "regenerate the paper's tabular EBO figures"),
+    "leaderboard": ("ebo_bench.leaderboard_command", "regenerate leaderboard/ (tables, statistics, figures, CSV)"),
     "sweep": ("ebo_bench.sweep_command", "train every agent x task cell of a suite into the results database"),
 }
 

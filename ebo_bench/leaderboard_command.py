@@ -1,0 +1,33 @@
+"""``ebo-bench leaderboard``: regenerate ``leaderboard/`` from the results database or its CSV export."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ebo_bench.results import DEFAULT_PATH
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument("--db", default=None, help=f"results database (default: {DEFAULT_PATH})")
+    source.add_argument("--from", dest="from_csv", default=None, metavar="CSV",
+                        help="the committed export, e.g. leaderboard/results.csv (cells.csv must sit beside it)")
+    parser.add_argument("--out", default="leaderboard", help="output folder (default: %(default)s)")
+    parser.add_argument("--no-figures", action="store_true", help="tables and CSV only")
+    parser.add_argument("--reps", type=int, default=2000,
+                        help="stratified-bootstrap samples per interval (default: %(default)s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ebo_bench.leaderboard import LeaderboardError, generate
+
+    try:
+        written = generate(db=args.db if args.from_csv is None else None, from_csv=args.from_csv, out=args.out,
+                           figures=not args.no_figures, reps=args.reps, default_db=str(DEFAULT_PATH))
+    except LeaderboardError as error:
+        print(f"ebo-bench leaderboard: {error}", file=sys.stderr)
+        return 2
+    for path in written:
+        print(path)
+    return 0
