@@ -48,6 +48,11 @@ ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
     "leaky_relu": torch.nn.functional.leaky_relu,  # slope 0.01, as flax's
     "tanh": torch.tanh,
 }
+ACTIVATIONS_INPLACE: dict[str, Callable[[Tensor], Tensor]] = {
+    "relu": torch.relu_,
+    "leaky_relu": torch.nn.functional.leaky_relu_,
+    "tanh": torch.tanh_,
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,7 +172,8 @@ def generalized_advantages(
     values, next_values : [T, ...]
         ``V(s_t)`` and the value of the true successor ``s'_t`` (``V(s_{t+1})`` except where
         an episode ended, where it is ignored, or bootstraps a truncation). Broadcasting lets
-        one reward sequence serve K critic members (``values`` of shape ``[T, ..., K]``).
+        one reward sequence serve K critic members (rewards ``[T, S, 1, E]`` against values
+        ``[T, S, K, E]``), each member with its own values.
     """
     not_terminated = 1.0 - terminated.to(values.dtype)
     not_done = 1.0 - done.to(values.dtype)
@@ -181,17 +187,24 @@ def generalized_advantages(
     return advantages
 
 
+def population_std(x: Tensor, dim: int | tuple[int, ...], keepdim: bool = False) -> Tensor:
+    """The population standard deviation (ddof 0, as ``jnp.std``), by two passes: a mean then
+    the mean squared deviation (several times faster than ``torch.std`` on these shapes)."""
+    deviation = x - x.mean(dim=dim, keepdim=True)
+    return deviation.square().mean(dim=dim, keepdim=keepdim).sqrt()
+
+
 def normalise_advantages(advantages: Tensor, eps: float = 1e-8) -> Tensor:
-    """``(A - mu) / (sigma + eps)`` with one mu and one (population) sigma per seed over all of
-    its minibatch x members. ``advantages``: [S, B, K]."""
+    """``(A - mu) / (sigma + eps)`` with one mu and one population sigma per seed over all of its
+    members x minibatch. ``advantages``: [S, K, B]."""
     mean = advantages.mean(dim=(1, 2), keepdim=True)
-    std = advantages.std(dim=(1, 2), keepdim=True, correction=0)
+    std = population_std(advantages, dim=(1, 2), keepdim=True)
     return (advantages - mean) / (std + eps)
 
 
 def epistemic_uncertainty(normalised: Tensor) -> Tensor:
-    """``U_t``: the population std over members of the normalised advantages, [S, B, K] -> [S, B]."""
-    return normalised.std(dim=-1, correction=0)
+    """``U_t``: the population std over members of the normalised advantages, [S, K, B] -> [S, B]."""
+    return population_std(normalised, dim=1)
 
 
 def phi(u: Tensor, base: float = 0.5, scale: float = 1.5, shift: float = 0.3, multiplier: float = 15.0) -> Tensor:
@@ -221,8 +234,8 @@ def clipped_value_loss(values: Tensor, old_values: Tensor, targets: Tensor, clip
 class StackedMLP(nn.Module):
     """S seeds x M members of a two-hidden-layer MLP ``D -> H -> H -> out``, parameters stacked.
 
-    The first layer of all M members is one ``[S, D, M*H]`` matmul (the members read the same
-    input); the rest is ``[S*M, ...]``. ``forward``: ``[S, B, D] -> [S, M, B, out]``.
+    Parameters: ``w1 [S, D, M*H]`` (member m in columns ``m*H .. (m+1)*H``), ``b1 [S, 1, M*H]``,
+    then ``[S*M, ...]`` for the other layers. ``forward``: ``[S, B, D] -> [S, M, B, out]``.
     """
 
     def __init__(self, num_seeds: int, members: int, in_features: int, hidden: int, out_features: int,
@@ -265,13 +278,22 @@ class StackedMLP(nn.Module):
 def stacked_mlp(layers: Sequence[Tensor], x: Tensor, members: int, activation: str) -> Tensor:
     """The forward pass of ``StackedMLP`` on explicit parameters (Laplace candidates use it)."""
     w1, b1, w2, b2, w3, b3 = layers
-    act = ACTIVATIONS[activation]
-    S, B = x.shape[0], x.shape[1]
-    h = act(torch.baddbmm(b1, x, w1))  # [S, B, M*H]
-    if members > 1:
-        h = h.view(S, B, members, -1).transpose(1, 2).reshape(S * members, B, -1)
+    (S, B, D), M, H = x.shape, members, w2.shape[-1]
+    act = ACTIVATIONS_INPLACE[activation]  # on the fresh matmul outputs: no extra tensor per layer
+    if M == 1:
+        h = act(torch.baddbmm(b1, x, w1))
+    elif D <= H:
+        # A narrow input (CartPole's 4 features): replicating it per member costs less than
+        # moving the members' wide hidden layer into [S*M] layout (and back, in the backward pass).
+        x = x.unsqueeze(1).expand(S, M, B, D).reshape(S * M, B, D)
+        w1 = w1.view(S, D, M, H).transpose(1, 2).reshape(S * M, D, H)
+        b1 = b1.view(S, 1, M, H).transpose(1, 2).reshape(S * M, 1, H)
+        h = act(torch.baddbmm(b1, x, w1))
+    else:
+        # A wide input (MinAtar's 400): one [S, D, M*H] matmul, then members to the batch axis.
+        h = act(torch.baddbmm(b1, x, w1)).view(S, B, M, H).transpose(1, 2).reshape(S * M, B, H)
     h = act(torch.baddbmm(b2, h, w2))
-    return torch.baddbmm(b3, h, w3).view(S, members, B, -1)
+    return torch.baddbmm(b3, h, w3).view(S, M, B, -1)
 
 
 def orthogonal(shape: tuple[int, int], gain: float, generator: torch.Generator) -> Tensor:
@@ -491,7 +513,8 @@ class PPOAgent:
     def _to_tensor(self, obs: np.ndarray) -> Tensor:
         """Env observations ``[S*E, *obs_shape]`` as ``[S, E, D]`` in their own dtype (MinAtar's
         booleans stay one byte in the rollout buffer; networks get floats)."""
-        return torch.from_numpy(np.ascontiguousarray(obs)).view(self.num_seeds, -1, self.obs_features).to(self.device)
+        # A copy: the buffer is the env's, which may reuse it.
+        return torch.from_numpy(np.array(obs)).view(self.num_seeds, -1, self.obs_features).to(self.device)
 
     def learning_rate(self) -> float:
         """PureJaxRL's schedule: ``lr (1 - update / num_updates)``, one step down per update."""
@@ -665,13 +688,13 @@ class PPOAgent:
         value_loss = clipped_value_loss(values, old_values, targets, c.clip_eps).mean(dim=(1, 2))  # [S]
 
         # Policy loss with (epistemic) clipping.
-        advantages = batch["advantages"].transpose(1, 2)  # [S, B, K_all]
+        advantages = batch["advantages"]  # [S, K_all, B]
         if self.laplace is not None:
-            policy_advantage = normalise_advantages(advantages[..., :1])[..., 0]
-            uncertainty = epistemic_uncertainty(normalise_advantages(advantages[..., 1:]))
+            policy_advantage = normalise_advantages(advantages[:, :1])[:, 0]
+            uncertainty = epistemic_uncertainty(normalise_advantages(advantages[:, 1:]))
         else:
             normalised = normalise_advantages(advantages)
-            policy_advantage = normalised.mean(-1)  # the notebook's mean (appendix Alg. 4 writes a sum)
+            policy_advantage = normalised.mean(1)  # the notebook's mean (appendix Alg. 4 writes a sum)
             uncertainty = epistemic_uncertainty(normalised)
         if c.epistemic_clipping:
             clip_range = c.clip_eps * phi(uncertainty, c.phi_base, c.phi_scale, c.phi_shift, c.phi_multiplier)

@@ -99,16 +99,26 @@ def test_phi_on_known_inputs():
 
 
 def test_advantages_are_normalised_jointly_over_minibatch_and_members():
-    # One seed, 2 samples x 2 members: values 0, 2, 4, 6 -> mean 3, population std sqrt(5).
-    advantages = torch.tensor([[[0.0, 2.0], [4.0, 6.0]]], dtype=torch.float64)
+    # One seed, 2 members x 2 samples ([S, K, B]): values 0, 2, 4, 6 -> mean 3, population std sqrt(5).
+    advantages = torch.tensor([[[0.0, 4.0], [2.0, 6.0]]], dtype=torch.float64)
     normalised = P.normalise_advantages(advantages, eps=0.0)
     s = math.sqrt(5.0)
-    np.testing.assert_allclose(normalised[0].numpy(), [[-3 / s, -1 / s], [1 / s, 3 / s]], rtol=1e-12)
+    np.testing.assert_allclose(normalised[0].numpy(), [[-3 / s, 1 / s], [-1 / s, 3 / s]], rtol=1e-12)
     # U_t = population std over members: |a1 - a2| / 2 = 1/sqrt(5) for both samples.
     np.testing.assert_allclose(P.epistemic_uncertainty(normalised)[0].numpy(), [1 / s, 1 / s], rtol=1e-12)
+    # The same, against numpy's population std, on random members.
+    rng = np.random.default_rng(0)
+    draws = rng.normal(size=(3, 5, 7))
+    normalised = P.normalise_advantages(torch.tensor(draws), eps=0.0).numpy()
+    expected = (draws - draws.mean(axis=(1, 2), keepdims=True)) / draws.std(axis=(1, 2), keepdims=True)
+    np.testing.assert_allclose(normalised, expected, rtol=1e-10)
+    np.testing.assert_allclose(P.epistemic_uncertainty(torch.tensor(normalised)).numpy(), expected.std(axis=1),
+                               rtol=1e-10)
     # Statistics are per seed: a second seed at another scale gets the same normalised values.
     two = torch.cat([advantages, 100 * advantages + 7])
-    np.testing.assert_allclose(P.normalise_advantages(two, eps=0.0)[1].numpy(), normalised[0].numpy(), rtol=1e-12)
+    per_seed = P.normalise_advantages(two, eps=0.0)
+    np.testing.assert_allclose(per_seed[1].numpy(), per_seed[0].numpy(), rtol=1e-12)
+    np.testing.assert_allclose(per_seed[0].numpy(), [[-3 / s, 1 / s], [-1 / s, 3 / s]], rtol=1e-12)
 
 
 def test_clip_range_is_applied_per_sample():
