@@ -42,6 +42,8 @@ PADDLE_AFTER = np.tile(np.arange(10), (6, 1)).astype(np.int32)
 PADDLE_AFTER[LEFT] = np.maximum(np.arange(10) - 1, 0)
 PADDLE_AFTER[RIGHT] = np.minimum(np.arange(10) + 1, 9)
 
+_ONES = np.ones(100, np.float32)
+
 # (y, x) of each side the ball can start from, and its direction (down, away from the wall).
 START_X = np.array([0, 9])
 START_DIR = np.array([2, 3])
@@ -153,7 +155,7 @@ class Breakout(Task):
         # was (straight back) or where it moved to (sideways), else the ball is lost.
         bottom = ~strike_toggle & (new_y == 9)
         at_bottom = envs[bottom]
-        refill = at_bottom[~bricks[at_bottom].any(axis=1)]
+        refill = at_bottom[bricks[at_bottom] @ _ONES == 0]  # a matvec: faster than any(axis=1)
         bricks.reshape(n, 10, 10)[refill, 1:4, :] = 1
         paddle_was_there = bottom & (state.ball_x == pos)
         paddle_moved_there = bottom & ~paddle_was_there & (new_x == pos)
