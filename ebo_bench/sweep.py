@@ -98,15 +98,15 @@ class Cell:
 
 
 def scaled_total_timesteps(env: str, budget_scale: float) -> int:
-    """The paper's budget for ``env`` times ``budget_scale``: exactly the paper's at 1, else a
-    whole number of updates (``updates * scale`` rounded half up); a ``ValueError`` below one update."""
+    """The paper's budget for ``env`` times ``budget_scale``: exactly the paper's at 1, else
+    ``floor(updates * scale)`` whole PPO updates; a ``ValueError`` below one update."""
     preset = paper_preset(env)
     if not budget_scale > 0 or not math.isfinite(budget_scale):
         raise ValueError(f"--budget-scale must be a positive number, got {budget_scale!r}")
     if budget_scale == 1:
         return preset.total_timesteps
     paper_updates = PAPER_UPDATES.get(preset.env, DEFAULT_UPDATES)
-    updates = int(paper_updates * budget_scale + 0.5)  # rounded half up
+    updates = math.floor(paper_updates * budget_scale + 1e-9)
     if updates < 1:
         raise ValueError(
             f"--budget-scale {budget_scale:g} gives {preset.env} {paper_updates} x {budget_scale:g} < 1 PPO update; "
@@ -396,9 +396,11 @@ class _Progress:
 
 
 def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = None, launcher: str = "local",
-              address: str | None = None, threads: int = 1, device: str = "cpu", out: Any = sys.stdout,
+              address: str | None = None, threads: int = 1, device: str = "cpu", out: Any = "stdout",
               progress_every_s: float = 10.0) -> SweepReport:
-    """Run every cell not already finished in ``db``; see the module docstring."""
+    """Run every cell not already finished in ``db``; see the module docstring. Progress goes to
+    ``out`` (a text stream; ``"stdout"``: the current ``sys.stdout``; None: nothing)."""
+    out = sys.stdout if out == "stdout" else out
     if launcher not in ("local", "ray"):
         raise ValueError(f"launcher {launcher!r} is not one of ['local', 'ray']")
     workers = workers or os.cpu_count() or 1

@@ -1,0 +1,93 @@
+"""The leaderboard regenerated from a small fixture database: identical bytes run to run and
+from the CSV export; clear messages for a missing or empty database."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from ebo_bench import cli
+from ebo_bench.leaderboard import LeaderboardError, generate, load_database
+from ebo_bench.results import ResultsStore
+
+AGENTS = {"ppo-c0.1": ("ppo", 0.1), "ppo-c0.2": ("ppo", 0.2), "ppo-c0.4": ("ppo", 0.4),
+          "ecppo-c0.1": ("ecppo", 0.1), "ecppo-c0.2": ("ecppo", 0.2)}
+TASKS = {"CartPole-v1": (20.0, 200.0), "Catch-bsuite": (-0.6, 0.4)}  # start and end of the synthetic curves
+SEEDS = [0, 1, 2]
+UPDATES = {"CartPole-v1": 4, "Catch-bsuite": 1}  # 0.02 of the paper's 200 and 50
+
+
+def fixture_database(path) -> None:
+    """Finished jobs with synthetic curves (no training): every agent on both tasks, 3 seeds."""
+    with ResultsStore(path) as store:
+        for t, (env, (start, end)) in enumerate(TASKS.items()):
+            for a, (name, (algo, clip)) in enumerate(AGENTS.items()):
+                config = {"algo": algo, "env": env, "env_kwargs": {}, "gymnax_compat": "0.0.x",
+                          "agent": {"clip_eps": clip, "total_timesteps": UPDATES[env] * 8192}}
+                job_id, run_ids = store.create_job(
+                    algo, env, SEEDS, config, f"hash-{name}-{env}", {"device": "cpu", "torch_threads": 1},
+                    UPDATES[env], {"package_version": "0.1.0", "git_revision": "abc", "torch_version": "2.x"})
+                for u in range(UPDATES[env]):
+                    level = start + (end - start) * (u + 1) / UPDATES[env] * (1 + 0.1 * a)
+                    noise = np.array([0.0, 1.0, -1.0]) * 0.05 * abs(end - start) * (1 + t)
+                    store.record_update(job_id, run_ids, u, {
+                        "paper_metric": level + noise, "env_steps": np.full(3, (u + 1) * 8192),
+                        "elapsed_s": np.full(3, 0.5 * (u + 1)),
+                        "episodes_finished": np.full(3, 10)})
+                store.finish_job(job_id, "finished")
+        # An unfinished job is left out of the leaderboard.
+        job_id, run_ids = store.create_job("ppo", "CartPole-v1", [7], {"agent": {"clip_eps": 0.2}}, "other",
+                                           {"device": "cpu", "torch_threads": 1}, 4, {})
+        store.record_update(job_id, run_ids, 0, {"paper_metric": np.array([1e6]), "env_steps": np.array([8192])})
+
+
+def digest(folder) -> dict[str, str]:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_regenerated_identically_from_database_and_export(tmp_path):
+    db = tmp_path / "fixture.db"
+    fixture_database(db)
+    first, again, export = tmp_path / "first", tmp_path / "again", tmp_path / "export"
+    generate(db=db, out=first, reps=100)
+    generate(db=db, out=again, reps=100)
+    assert digest(first) == digest(again)
+    generate(from_csv=first / "results.csv", out=export, reps=100)
+    assert digest(export) == digest(first)  # the committed export regenerates the same leaderboard
+    assert {"README.md", "results.csv", "cells.csv", "random_policy.csv", "figures/learning_curves.png",
+            "figures/regret.png", "figures/aggregates.png", "figures/performance_profile.png"} <= set(digest(first))
+
+    readme = (first / "README.md").read_text()
+    assert "1e+06" not in readme and "1000000" not in readme  # the unfinished job is left out
+    assert readme.count("budget scale 0.02 of the paper's budgets") >= 4  # every table states its tier
+    assert "seeds 0-2 (3 per cell)" in readme
+    assert "| CartPole-v1 | **ecppo-c0.2** |" in readme  # the steepest synthetic curve is the best
+    assert "| CartPole-v1 | 500 " not in readme and "analytic: 500 steps balanced" in readme
+    assert "| ecppo-c0.2 | ppo-c0.2 | 1.000 [1.000, 1.000] |" in readme  # every run of ecppo-c0.2 is higher
+    curves, cells = load_database(db)
+    assert len(curves) == len(AGENTS) * len(SEEDS) * sum(UPDATES.values())
+    assert sorted(set(cells["budget_scale"])) == [0.02]
+    csv = (first / "results.csv").read_text().splitlines()
+    assert csv[0] == "agent,env,seed,update,env_steps,paper_metric" and len(csv) == len(curves) + 1
+
+
+def test_missing_and_empty_database(tmp_path, capsys):
+    missing = tmp_path / "none.db"
+    with pytest.raises(LeaderboardError, match="no results database at .*none.db.*ebo-bench sweep"):
+        generate(db=missing, out=tmp_path / "out")
+    assert not missing.exists()  # not created by asking
+    assert cli.main(["leaderboard", "--db", str(missing), "--out", str(tmp_path / "out")]) == 2
+    assert "no results database" in capsys.readouterr().err
+
+    empty = tmp_path / "empty.db"
+    ResultsStore(empty).close()
+    with pytest.raises(LeaderboardError, match="holds no finished job \\(no jobs at all\\)"):
+        generate(db=empty, out=tmp_path / "out")
+    with pytest.raises(LeaderboardError, match="no export at .*results.csv"):
+        generate(from_csv=tmp_path / "results.csv", out=tmp_path / "out")
+    (tmp_path / "not.db").write_text("hello")
+    with pytest.raises(LeaderboardError, match="not an SQLite database"):
+        generate(db=tmp_path / "not.db", out=tmp_path / "out")
