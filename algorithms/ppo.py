@@ -441,7 +441,10 @@ class DiagonalLaplace:
         return {"fisher": self.fisher, "count": self.count, "noise": self.noise}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.fisher, self.count, self.noise = state["fisher"], state["count"], state["noise"]
+        device = self.fisher[0].device
+        self.fisher = [f.to(device) for f in state["fisher"]]
+        self.noise = [z.to(device) for z in state["noise"]]
+        self.count = float(state["count"])
 
 
 # --------------------------------------------------------------------------------------
@@ -765,7 +768,8 @@ class PPOAgent:
 
     def restore(self, blob: bytes) -> None:
         # The blob is this program's own checkpoint (it holds a pickled env), hence weights_only=False.
-        self.load_state_dict(torch.load(io.BytesIO(blob), map_location=self.device, weights_only=False))
+        # Loaded to the CPU: generator states must stay CPU tensors; load_state_dict moves the rest.
+        self.load_state_dict(torch.load(io.BytesIO(blob), map_location="cpu", weights_only=False))
 
 
 def sample_categorical(probs: Tensor, uniforms: Tensor) -> Tensor:

@@ -352,3 +352,19 @@ def test_adam_matches_torch_adam():
         reference.step()
     for p, q in zip(ours, theirs, strict=True):
         np.testing.assert_allclose(p.detach().numpy(), q.detach().numpy(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("variant", ["ppo", "ecppo", "laplace_ecppo"])
+def test_restored_agent_continues_identically(variant):
+    make = getattr(P, variant)
+    original = make(cartpole(), [2, 5], SMALL)
+    original.collect()
+    original.learn()
+    restored = make(cartpole(), [2, 5], SMALL)
+    restored.restore(original.save())
+    for agent in (original, restored):
+        agent.metrics = {**agent.collect(), **agent.learn()}
+    assert torch.equal(original.rollout["actions"], restored.rollout["actions"])
+    for name, value in original.metrics.items():
+        np.testing.assert_array_equal(value, restored.metrics[name], err_msg=name)
+    assert restored.update_index == 2 and restored.optimizer_steps == original.optimizer_steps
