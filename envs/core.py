@@ -76,19 +76,26 @@ def replace_rows(state: Any, index: np.ndarray, rows: Any, in_place_unless_share
 
     Columns are copied first. With ``in_place_unless_shared_with`` (the state ``state`` was
     stepped from, and the arrays already handed out: reward, flags, observation), a column
-    that shares no memory with any of them is a fresh array of the kernel's step and is
-    written in place instead.
+    whose memory belongs to none of them is a fresh array of the kernel's step and is written
+    in place instead.
     """
     in_place = bool(in_place_unless_shared_with)
-    shared = [a for x in in_place_unless_shared_with for a in _arrays(x)]
+    shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)}
     updates = {}
     for field in dataclasses.fields(state):
         column = getattr(state, field.name)
-        if not in_place or any(np.may_share_memory(column, a) for a in shared):
+        if not in_place or _owner(column) in shared:
             column = column.copy()
         column[index] = getattr(rows, field.name)
         updates[field.name] = column
     return dataclasses.replace(state, **updates)
+
+
+def _owner(array: np.ndarray) -> int:
+    """The id of the array that owns ``array``'s memory (views point to it through ``base``)."""
+    while isinstance(array.base, np.ndarray):
+        array = array.base
+    return id(array)
 
 
 def _arrays(x: Any) -> list[np.ndarray]:
