@@ -87,7 +87,7 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
 
     from ebo_bench.presets import DEFAULT_UPDATES, PAPER_UPDATES, paper_total_timesteps
     from ebo_bench.results import ResultsStore, ResultsStoreError
-    from ebo_bench.sweep import agent_name
+    from ebo_bench.sweep import job_agent_name
 
     path = Path(path)
     if not path.is_file():
@@ -113,8 +113,7 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
             sweep_rows = {}
         groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
         for job in jobs:
-            clip = job["config"]["agent"].get("clip_eps")
-            name = agent_name(job["algo"], clip) if clip is not None else job["algo"]
+            name = job_agent_name(job)
             groups.setdefault((name, job["env"]), []).append(job)
         curve_rows, cell_rows = [], []
         for (name, env), group in sorted(groups.items()):

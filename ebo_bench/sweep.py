@@ -53,19 +53,35 @@ def agent_name(algo: str, clip_eps: float) -> str:
     return f"{algo}-c{clip_eps:g}"
 
 
+# Agents whose configuration has a clip range (``clip_eps``, default 0.2): named <algo>-c<clip>.
+CLIPPED_AGENTS = {"ppo": 0.2, "ecppo": 0.2, "laplace-ecppo": 0.2}
+
+
 def parse_agent(name: str) -> SweepAgent:
-    """``"<algo>-c<clip>"`` (e.g. ``ppo-c0.4``, ``laplace-ecppo-c0.2``) as a ``SweepAgent``."""
+    """``"<algo>-c<clip>"`` (e.g. ``ppo-c0.4``, ``laplace-ecppo-c0.2``) or a plain registered
+    agent name as a ``SweepAgent``; a plain PPO-family name means its default clip, 0.2."""
     from ebo_bench.agents import AGENTS
 
+    if name in AGENTS:
+        if name in CLIPPED_AGENTS:
+            return parse_agent(agent_name(name, CLIPPED_AGENTS[name]))
+        return SweepAgent(name, name, ())
     algo, sep, clip = name.rpartition("-c")
     try:
         value = float(clip)
     except ValueError:
         value = math.nan
     if not sep or algo not in AGENTS or not value > 0:
-        raise ValueError(f"agent {name!r} is not <algo>-c<clip> with algo one of {sorted(AGENTS)} and clip > 0 "
-                         f"(e.g. ppo-c0.2, ecppo-c0.1); the paper-ppo suite is {list(SUITES['paper-ppo'])}")
+        raise ValueError(f"agent {name!r} is not <algo>-c<clip> or <algo> with algo one of {sorted(AGENTS)} and "
+                         f"clip > 0 (e.g. ppo-c0.2, ecppo-c0.1); the paper-ppo suite is {list(SUITES['paper-ppo'])}")
     return SweepAgent(agent_name(algo, value), algo, (("clip_eps", value),))
+
+
+def job_agent_name(job: dict[str, Any]) -> str:
+    """The sweep/leaderboard name of a recorded job: ``<algo>-c<clip>`` when its configuration
+    has a clip range, else the algo."""
+    clip = job["config"].get("agent", {}).get("clip_eps")
+    return agent_name(job["algo"], clip) if clip is not None else job["algo"]
 
 
 # The paper's main comparison: PPO at c = 0.1, 0.2, 0.4 and Ensemble-ECPPO at c = 0.1, 0.2.
@@ -140,6 +156,7 @@ def matching_jobs(store: Any, cell: Cell, threads: int = 1, device: str = "cpu")
     for job in store.jobs(cell.agent.algo, cell.env):
         config, agent = job["config"], job["config"].get("agent", {})
         if (job["seeds"] == list(cell.seeds)
+                and job_agent_name(job) == cell.agent.name
                 and agent.get("total_timesteps") == cell.total_timesteps
                 and all(agent.get(k) == v for k, v in cell.agent.overrides)
                 and config.get("env_kwargs") == preset.env_kwargs

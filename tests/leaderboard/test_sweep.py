@@ -47,6 +47,7 @@ def test_paper_suite_plan_and_budget_scale():
     with pytest.raises(ValueError, match="agent 'dqn-c0.2' is not <algo>-c<clip>"):
         plan(agents=["dqn-c0.2"])
     assert parse_agent("laplace-ecppo-c0.20") == SweepAgent("laplace-ecppo-c0.2", "laplace-ecppo", (("clip_eps", 0.2),))
+    assert parse_agent("ecppo") == parse_agent("ecppo-c0.2")  # the PPO family's default clip
     with pytest.raises(ValueError, match="unknown task 'Pong'"):
         plan(envs=["Pong"])
     assert cli.main(["sweep", "--envs", "Catch-bsuite", "--budget-scale", "0.01", "--db", "/nonexistent/x.db"]) == 2
