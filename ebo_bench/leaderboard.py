@@ -481,12 +481,14 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
     frames: dict[str, Any] = {"summary": summary, "bounds": bounds, "scores": scores, "agents": agents,
                               "envs": envs, "tier": tier}
     # aggregates
-    agg_envs = list(usable["env"])
-    complete = [a for a in agents if all(((a, e) in cell_index.index) for e in agg_envs)]
-    if agg_envs and complete:
+    agg_envs = [e for e in usable["env"] if all((a, e) in cell_index.index for a in agents)]
+    complete = agents
+    missing = [e for e in usable["env"] if e not in agg_envs]
+    if agg_envs:
         lines += ["## Aggregates over tasks", "", tier + ".", "",
-                  f"Over the {len(agg_envs)} tasks with usable bounds ({', '.join(agg_envs)}); agents with every "
-                  f"one of them: {', '.join(complete)}. As rliable defines them: IQM = 25%-trimmed mean of all "
+                  f"Over the {len(agg_envs)} tasks that every agent has, with usable bounds ({', '.join(agg_envs)})"
+                  + (f"; left out, not every agent has them: {', '.join(missing)}" if missing else "")
+                  + ". As rliable defines them: IQM = 25%-trimmed mean of all "
                   "run x task normalised scores; optimality gap = 1 - mean(min(score, 1)) (lower is better); "
                   f"95% percentile intervals from {reps} stratified-bootstrap samples (runs resampled within each "
                   f"task, seed {BOOTSTRAP_SEED}). Runs per task = the fewest seeds any task of the agent has.", ""]
@@ -509,7 +511,7 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
                          [[r.x, r.y, _ci(r.p, r.low, r.high)] for r in poi.itertuples(index=False)])
                   if len(poi) else "No ECPPO and PPO agents with every task.", ""]
     else:
-        lines += ["## Aggregates over tasks", "", "No agent has every task with usable bounds.", ""]
+        lines += ["## Aggregates over tasks", "", "No task with usable bounds that every agent has.", ""]
 
     regret = regret_table(summary, bounds[bounds["usable"]])
     frames["regret"] = regret
