@@ -80,15 +80,14 @@ def replace_rows(state: Any, index: np.ndarray, rows: Any, in_place_unless_share
     in place instead.
     """
     in_place = bool(in_place_unless_shared_with)
-    shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)}
+    shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)} if in_place else set()
     updates = {}
-    for field in dataclasses.fields(state):
-        column = getattr(state, field.name)
+    for name, column in vars(state).items():
         if not in_place or _owner(column) in shared:
             column = column.copy()
-        column[index] = getattr(rows, field.name)
-        updates[field.name] = column
-    return dataclasses.replace(state, **updates)
+        column[index] = getattr(rows, name)
+        updates[name] = column
+    return type(state)(**updates)
 
 
 def _owner(array: np.ndarray) -> int:
@@ -98,21 +97,13 @@ def _owner(array: np.ndarray) -> int:
     return id(array)
 
 
-def _arrays(x: Any) -> list[np.ndarray]:
-    if isinstance(x, np.ndarray):
-        return [x]
-    return [getattr(x, f.name) for f in dataclasses.fields(x)]
+def _arrays(x: Any) -> Any:
+    return (x,) if isinstance(x, np.ndarray) else vars(x).values()
 
 
 def take_rows(state: Any, index: np.ndarray) -> Any:
     """The batch rows ``index`` of ``state``."""
-    return dataclasses.replace(
-        state, **{f.name: getattr(state, f.name)[index] for f in dataclasses.fields(state)}
-    )
-
-
-def batch_size(state: Any) -> int:
-    return len(getattr(state, dataclasses.fields(state)[0].name))
+    return type(state)(**{name: column[index] for name, column in vars(state).items()})
 
 
 # --------------------------------------------------------------------------------------

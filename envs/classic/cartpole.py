@@ -52,6 +52,11 @@ class CartPole(Task):
                      "theta_threshold_radians"):
             require_positive(self.gymnax_id, name, getattr(self.params, name))
 
+    def __init__(self, **kwargs) -> None:
+        super().__init__(**kwargs)
+        # action 0 pushes left, 1 right: force_mag * action - force_mag * (1 - action)
+        self._force = np.array([-self.params.force_mag, self.params.force_mag], np.float32)
+
     def observation_space(self) -> gym.spaces.Box:
         p, big = self.params, np.finfo(np.float32).max
         high = np.array([p.x_threshold * 2, big, p.theta_threshold_radians * 2, big], np.float32)
@@ -64,7 +69,7 @@ class CartPole(Task):
     def step(self, state: State, action: np.ndarray, noise: None) -> tuple[State, np.ndarray, np.ndarray]:
         p = self.params
         f32 = np.float32
-        force = np.where(action == 1, f32(p.force_mag), f32(-p.force_mag))
+        force = self._force[action]
         costheta, sintheta = np.cos(state.theta), np.sin(state.theta)
         temp = (force + f32(p.polemass_length) * state.theta_dot**2 * sintheta) / f32(p.total_mass)
         thetaacc = (f32(p.gravity) * sintheta - costheta * temp) / (
@@ -85,12 +90,7 @@ class CartPole(Task):
 
     def terminated(self, state: State) -> np.ndarray:
         p = self.params
-        return (
-            (state.x < -p.x_threshold)
-            | (state.x > p.x_threshold)
-            | (state.theta < -p.theta_threshold_radians)
-            | (state.theta > p.theta_threshold_radians)
-        )
+        return (np.abs(state.x) > p.x_threshold) | (np.abs(state.theta) > p.theta_threshold_radians)
 
     def observe(self, state: State) -> np.ndarray:
         return np.stack([state.x, state.x_dot, state.theta, state.theta_dot], axis=1)
