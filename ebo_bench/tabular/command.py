@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from ebo_bench.tabular.blas import blas_threads
-from ebo_bench.tabular.figures import write_figure1, write_figure2, write_figure3, write_overestimation
 from ebo_bench.tabular.overestimation import OverestimationConfig
 
 
@@ -48,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def regenerate(args: argparse.Namespace) -> int:
+    # Imported here: matplotlib/seaborn take seconds, and every subcommand module is imported
+    # whenever the CLI parser is built.
+    from ebo_bench.tabular.figures import write_figure1, write_figure2, write_figure3, write_overestimation
+
     start = time.perf_counter()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
