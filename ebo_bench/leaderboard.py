@@ -107,8 +107,8 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                 f"results database {path} holds no finished job ({held}): finish a sweep first "
                 "(`ebo-bench sweep` resumes unfinished cells)")
         try:
-            sweep_rows = {r[0]: (r[1], r[2]) for r in store.conn.execute(
-                "SELECT job_id, launcher, hardware FROM sweep_cells")}
+            sweep_rows = {r[0]: (r[1], r[2], r[3]) for r in store.conn.execute(
+                "SELECT job_id, launcher, hardware, budget_scale FROM sweep_cells")}
         except sqlite3.OperationalError:
             sweep_rows = {}
         groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -134,14 +134,16 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                                        math.nan if row["paper_metric"] is None else float(row["paper_metric"])))
             agent_config = latest["config"]["agent"]
             paper_updates = PAPER_UPDATES.get(env, DEFAULT_UPDATES)
-            launcher, machine = sweep_rows.get(latest["job_id"], ("train", None))
+            launcher, machine, scale = sweep_rows.get(latest["job_id"], ("train", None, None))
+            if scale is None:  # trained by `ebo-bench train`: the budget as a fraction of the paper's
+                scale = 1.0 if agent_config["total_timesteps"] == paper_total_timesteps(env) \
+                    else round(latest["num_updates"] / paper_updates, 6)
             cell_rows.append({
                 "agent": name, "algo": latest["algo"], "clip_eps": agent_config.get("clip_eps"), "env": env,
                 "seeds": _seed_text(by_seed), "num_seeds": len(by_seed),
                 "total_timesteps": int(agent_config["total_timesteps"]), "num_updates": int(latest["num_updates"]),
                 "paper_updates": paper_updates,
-                "budget_scale": 1.0 if agent_config["total_timesteps"] == paper_total_timesteps(env)
-                else round(latest["num_updates"] / paper_updates, 6),
+                "budget_scale": float(scale),
                 "gymnax_compat": latest["config"].get("gymnax_compat"),
                 "env_kwargs": json.dumps(latest["config"].get("env_kwargs", {}), sort_keys=True),
                 "device": latest["settings"].get("device"), "torch_threads": latest["settings"].get("torch_threads"),
@@ -310,7 +312,8 @@ def normalisation_bounds(summary: Any, randoms: Any) -> Any:
         else:
             best = group.assign(best=np.maximum(group["final_mean"], group["auc_mean"])).sort_values(
                 ["best", "agent"], ascending=[False, True]).iloc[0]
-            high, source, kind = float(best["best"]), f"best agent in this table ({best['agent']})", "best agent"
+            which = "final" if best["final_mean"] >= best["auc_mean"] else "mean over training"
+            high, source, kind = float(best["best"]), f"{best['agent']}, {which}", "best agent"
         rows.append({"env": env, "low": low, "high": high, "high_kind": kind, "high_source": source,
                      "usable": bool(high > low)})
     return pd.DataFrame(rows)
@@ -423,9 +426,10 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
     """The leaderboard's Markdown and the frames the figures are drawn from."""
     scores = per_seed_scores(curves)
     summary = task_summary(scores)
-    bounds = normalisation_bounds(summary, randoms)
-    agents = agent_order(cells["agent"])
     envs = list(dict.fromkeys(cells["env"]))
+    bounds = normalisation_bounds(summary, randoms)
+    bounds = bounds.set_index("env").loc[envs].reset_index()  # the task order
+    agents = agent_order(cells["agent"])
     tier = tier_line(cells)
     cell_index = cells.set_index(["agent", "env"])
     lines = ["# ebo-bench leaderboard", "",

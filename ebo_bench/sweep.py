@@ -99,6 +99,7 @@ class Cell:
     env: str
     seeds: tuple[int, ...]
     total_timesteps: int  # per seed
+    budget_scale: float | None = None  # the sweep's --budget-scale that gave total_timesteps, if any
 
     @property
     def label(self) -> str:
@@ -142,7 +143,7 @@ def plan(agents: Sequence[str] | None = None, envs: Sequence[str] | None = None,
     tasks = [gymnax_id(e) for e in envs] if envs else list(TASKS)
     seeds = tuple(int(s) for s in (seeds if seeds is not None else range(PAPER_SEEDS)))
     budgets = {task: scaled_total_timesteps(task, budget_scale) for task in tasks}
-    return [Cell(agent, task, seeds, budgets[task]) for agent in chosen for task in tasks]
+    return [Cell(agent, task, seeds, budgets[task], budget_scale) for agent in chosen for task in tasks]
 
 
 # ---- what the database already holds --------------------------------------------------
@@ -193,16 +194,22 @@ SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
     job_id INTEGER PRIMARY KEY REFERENCES jobs(job_id),
     agent TEXT NOT NULL,        -- the sweep's agent name, e.g. ppo-c0.2
     launcher TEXT NOT NULL,     -- local | ray
+    budget_scale REAL NOT NULL, -- the sweep's --budget-scale
     hardware TEXT NOT NULL      -- JSON: cpu, cores, os, python of the machine that trained it
 )"""
 
 
-def record_cell(store: Any, job_id: int, agent: str, launcher: str, machine: dict[str, Any]) -> None:
-    """Note which sweep agent, launcher and machine trained ``job_id`` (table ``sweep_cells``)."""
+def record_cell(store: Any, job_id: int, cell: Cell, launcher: str, machine: dict[str, Any]) -> None:
+    """Note which sweep agent, budget scale, launcher and machine trained ``job_id`` (table ``sweep_cells``)."""
+    scale = cell.budget_scale
+    if scale is None:  # a cell made by hand: its budget as a fraction of the paper's
+        scale = 1.0 if cell.total_timesteps == paper_preset(cell.env).total_timesteps else \
+            round(cell.num_updates / PAPER_UPDATES.get(cell.env, DEFAULT_UPDATES), 6)
     with store.conn:
         store.conn.execute(SWEEP_TABLE)
-        store.conn.execute("INSERT OR REPLACE INTO sweep_cells (job_id, agent, launcher, hardware) VALUES (?,?,?,?)",
-                           (job_id, agent, launcher, json.dumps(machine, sort_keys=True)))
+        store.conn.execute(
+            "INSERT OR REPLACE INTO sweep_cells (job_id, agent, launcher, budget_scale, hardware) VALUES (?,?,?,?,?)",
+            (job_id, cell.agent.name, launcher, scale, json.dumps(machine, sort_keys=True)))
 
 
 def open_store(path: str | Path) -> Any:
@@ -267,7 +274,7 @@ def run_local_cell(index: int, cell: Cell, db: str, resume: bool, threads: int, 
                 def on_update(update: int, metrics: Any) -> None:
                     progress_queue.put((index, update + 1))
             result = _train_cell(cell, store, resume, threads, device, on_update)
-            record_cell(store, result.job_id, cell.agent.name, "local", hardware())
+            record_cell(store, result.job_id, cell, "local", hardware())
         return CellOutcome(index, result.status, time.perf_counter() - start, result.job_id)
     except BaseException as error:  # noqa: BLE001 - reported by the driver, the other cells go on
         return CellOutcome(index, "failed", time.perf_counter() - start,
@@ -424,7 +431,9 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     start = time.perf_counter()
-    with open_store(db) as store:  # creates the database before any worker opens it
+    with open_store(db) as store:  # creates the database and its sweep table before any worker opens it
+        with store.conn:
+            store.conn.execute(SWEEP_TABLE)
         states = [cell_state(store, cell, threads, device) for cell in cells]
     outcomes = [CellOutcome(i, "skipped") for i, s in enumerate(states) if s == "finished"]
     pending = [i for i, s in enumerate(states) if s != "finished"]
@@ -548,7 +557,7 @@ def _run_ray(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, bo
                     "job_id"]
                 try:
                     outcome.job_id = import_job(store, outcome.job_rows, keep_ids=keep)
-                    record_cell(store, outcome.job_id, cells[index].agent.name, "ray", machine)
+                    record_cell(store, outcome.job_id, cells[index], "ray", machine)
                 except sqlite3.Error as error:
                     outcome = CellOutcome(index, "failed", outcome.wall_time_s, error=f"writing its results: {error}")
                 outcome.job_rows = None

@@ -44,7 +44,7 @@ def test_bounds_normalisation_and_aggregates():
     bounds = lb.normalisation_bounds(summary, randoms).set_index("env")
     assert bounds.loc["CartPole-v1", "high"] == 500.0 and bounds.loc["CartPole-v1", "high_kind"] == "analytic"
     assert bounds.loc["Acrobot-v1", "high"] == -100.0 and bounds.loc["Acrobot-v1", "high_kind"] == "best agent"
-    assert "ecppo-c0.2" in bounds.loc["Acrobot-v1", "high_source"]
+    assert bounds.loc["Acrobot-v1", "high_source"] == "ecppo-c0.2, final"
     matrices = lb.score_matrices(scores, bounds.reset_index(), ["ppo-c0.2", "ecppo-c0.2"],
                                  ["CartPole-v1", "Acrobot-v1"], "final")
     np.testing.assert_allclose(matrices["ppo-c0.2"], [[0.5, 0.5]] * 4)  # Acrobot (-300 + 500) / 400

@@ -34,6 +34,7 @@ def curves_of(store, job_id):
 
 def test_paper_suite_plan_and_budget_scale():
     cells = plan()
+    assert {c.budget_scale for c in cells} == {1.0} and {c.budget_scale for c in plan(budget_scale=0.1)} == {0.1}
     assert len(cells) == 5 * 17 and {len(c.seeds) for c in cells} == {20}
     assert [c.agent.name for c in cells[::17]] == ["ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2"]
     assert {c.agent.settings["clip_eps"] for c in cells} == {0.1, 0.2, 0.4}
@@ -71,11 +72,11 @@ def test_skip_resume_failure_and_concurrent_workers(tmp_path, capsys):
         assert [cell_state(store, c) for c in (interrupted, fresh, broken)] == ["partial", "new", "new"]
 
     report = run_sweep([broken, interrupted, fresh], db, workers=2, progress_every_s=0)
-    assert (report.finished, report.skipped, len(report.failed)) == (2, 0, 1)
+    assert (report.finished, report.skipped, len(report.failed)) == (2, 0, 1), report
     assert report.failed[0][0] == "ppo-broken on CartPole-v1" and "clip_eps must be > 0" in report.failed[0][1]
     shown = capsys.readouterr().out
-    assert "3 cells, 0 already finished" in shown and "1 to resume" in shown
-    assert "cells done" in shown and "ETA" in shown
+    assert "3 cells, 0 already finished" in shown and "1 to resume" in shown, shown
+    assert "cells done" in shown and "ETA" in shown, shown
 
     with open_store(db) as store:
         job = store.job(partial.job_id)
@@ -83,8 +84,10 @@ def test_skip_resume_failure_and_concurrent_workers(tmp_path, capsys):
         assert [cell_state(store, c) for c in (interrupted, fresh)] == ["finished", "finished"]
         assert store.conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         resumed = curves_of(store, partial.job_id)
-        hardware = store.conn.execute("SELECT COUNT(*) FROM sweep_cells").fetchone()[0]
-        assert hardware == 2
+        recorded = store.conn.execute("SELECT agent, launcher, budget_scale, hardware FROM sweep_cells "
+                                      "ORDER BY agent").fetchall()
+        assert [tuple(r)[:3] for r in recorded] == [("ppo-c0.2", "local", 0.015), ("ppo-c0.4", "local", 0.01)]
+        assert all('"cores"' in r[3] for r in recorded)
     with ResultsStore(tmp_path / "straight.db") as other:  # an uninterrupted run records the same curve
         straight = train("ppo", "CartPole-v1", list(SEEDS), other, overrides={"clip_eps": 0.2},
                          total_timesteps=3 * UPDATE, progress=False)
