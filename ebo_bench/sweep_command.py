@@ -66,12 +66,18 @@ def run(args: argparse.Namespace) -> int:
         print("ebo-bench sweep: --address needs --launcher ray", file=sys.stderr)
         return 2
     try:
-        if args.dry_run:
-            with open_store(args.db) as store:
+        if args.dry_run:  # never creates the database
+            from pathlib import Path
+
+            store = open_store(args.db) if Path(args.db).is_file() else None
+            try:
                 for cell in cells:
-                    state = cell_state(store, cell, 1, args.device)
+                    state = cell_state(store, cell, 1, args.device) if store is not None else "new"
                     print(f"{cell.label}: {len(cell.seeds)} seeds, {cell.num_updates} updates "
                           f"({cell.total_timesteps} steps per seed): {state}")
+            finally:
+                if store is not None:
+                    store.close()
             return 0
         report = run_sweep(cells, args.db, workers=args.workers, launcher=args.launcher, address=args.address,
                            device=args.device)
