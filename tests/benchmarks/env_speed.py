@@ -73,8 +73,13 @@ def time_port(gymnax_id: str, num_envs: int, seconds: float) -> float:
 
     env = gym.make_vec(f"ebo_bench/{gymnax_id}", num_envs=num_envs, vectorization_mode="vector_entry_point",
                        **TEST_KWARGS.get(gymnax_id, {}))
+    return steps_per_second(env, int(env.single_action_space.n), num_envs, seconds)
+
+
+def steps_per_second(env, num_actions: int, num_envs: int, seconds: float) -> float:
+    """Env-steps/s of ``env.step`` with uniform random actions drawn before timing."""
     env.reset(seed=0)
-    actions = np.random.default_rng(0).integers(0, env.single_action_space.n, size=(512, num_envs))
+    actions = np.random.default_rng(0).integers(0, num_actions, size=(512, num_envs))
     for a in actions[:16]:
         env.step(a)
     steps, start = 0, time.perf_counter()
@@ -88,15 +93,7 @@ def time_port(gymnax_id: str, num_envs: int, seconds: float) -> float:
 def time_gymnasium_cartpole(num_envs: int, seconds: float) -> float:
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
-    env = CartPoleVectorEnv(num_envs=num_envs)
-    env.reset(seed=0)
-    actions = np.random.default_rng(0).integers(0, 2, size=(512, num_envs))
-    steps, start = 0, time.perf_counter()
-    while time.perf_counter() - start < seconds:
-        for a in actions:
-            env.step(a)
-        steps += len(actions)
-    return steps * num_envs / (time.perf_counter() - start)
+    return steps_per_second(CartPoleVectorEnv(num_envs=num_envs), 2, num_envs, seconds)
 
 
 def time_gymnax(tasks: list[str], seconds: float, python: str | None) -> dict:
