@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+
+import numpy as np
 
 from envs.core import GYMNAX_VERSIONS
 from envs.registry import TASKS, make_task
@@ -20,8 +23,18 @@ def describe_all(gymnax_compat: str = "1.0.1") -> list[dict]:
     for gymnax_id in TASKS:
         try:
             rows.append(make_task(gymnax_id, gymnax_compat=gymnax_compat).describe())
-        except (ImportError, FileNotFoundError) as error:  # e.g. MNIST files not present
-            rows.append({"id": f"ebo_bench/{gymnax_id}", "error": str(error)})
+        except FileNotFoundError as error:  # e.g. the MNIST files are not there: describe the class
+            module, _, name = TASKS[gymnax_id].partition(":")
+            cls = getattr(importlib.import_module(module), name)
+            rows.append({
+                "id": f"ebo_bench/{gymnax_id}",
+                "observation_shape": cls.observation_shape,
+                "observation_dtype": np.dtype(cls.observation_dtype).name,
+                "num_actions": cls.num_actions,
+                "max_steps_in_episode": int(cls.Params().max_steps_in_episode),
+                "gymnax_compat": gymnax_compat,
+                "note": str(error).split(";")[0],
+            })
     return rows
 
 
@@ -34,11 +47,15 @@ def run(args: argparse.Namespace) -> int:
     header = f"{'id':34} {'observation':>14} {'dtype':>8} {'actions':>7} {'step limit':>10}  gymnax"
     print(header)
     print("-" * len(header))
+    notes = []
     for row in rows:
-        if "error" in row:
-            print(f"{row['id']:34} unavailable: {row['error']}")
-            continue
         shape = "x".join(map(str, row["observation_shape"]))
+        mark = ""
+        if "note" in row:
+            notes.append(row["note"])
+            mark = f"  (see note {len(notes)})"
         print(f"{row['id']:34} {shape:>14} {row['observation_dtype']:>8} {row['num_actions']:>7} "
-              f"{row['max_steps_in_episode']:>10}  {row['gymnax_compat']}")
+              f"{row['max_steps_in_episode']:>10}  {row['gymnax_compat']}{mark}")
+    for number, note in enumerate(notes, 1):
+        print(f"\nnote {number}: {note}")
     return 0

@@ -1,0 +1,34 @@
+"""The ``ebo-bench`` entry point and ``ebo-bench envs``."""
+
+import json
+
+import gymnasium as gym
+
+from ebo_bench.cli import main
+from envs.registry import TASKS
+
+
+def test_envs_lists_every_task_with_its_spaces_and_semantics(capsys, monkeypatch, tmp_path):
+    monkeypatch.setenv("EBO_BENCH_MNIST_DIR", str(tmp_path))  # no data there: listed from the class
+    assert main(["envs", "--json", "--gymnax-compat", "0.0.x"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [row["id"] for row in rows] == [f"ebo_bench/{t}" for t in TASKS]
+    for row in rows:
+        assert row["gymnax_compat"] == "0.0.x"
+        if "note" in row:
+            assert row["id"] == "ebo_bench/MNISTBandit-bsuite" and str(tmp_path) in row["note"]
+            continue
+        env = gym.make(row["id"])
+        assert tuple(row["observation_shape"]) == env.observation_space.shape
+        assert row["observation_dtype"] == env.observation_space.dtype.name
+        assert row["num_actions"] == env.action_space.n
+    deep_sea = next(row for row in rows if row["id"] == "ebo_bench/DeepSea-bsuite")
+    assert deep_sea["max_steps_in_episode"] == 2000  # 0.0.x's DeepSea limit; 1.0.1 uses the size
+    assert main(["envs"]) == 0
+    table = capsys.readouterr().out
+    assert "ebo_bench/Pong-misc" in table and "30x40x3" in table and "note 1: MNISTBandit-bsuite" in table
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    assert main([]) == 2
+    assert "envs" in capsys.readouterr().out
