@@ -75,21 +75,22 @@ def flops(matmuls) -> float:
 
 
 def bmm_seconds(matmuls, repeats: int = 5) -> float:
-    """Seconds torch's batched matmul needs for every matmul of one update, timed at each shape
-    (the best of ``repeats``, output preallocated)."""
+    """CPU seconds torch's batched matmul needs for every matmul of one update, timed at each
+    shape (the best of ``repeats`` runs of 3 calls, output preallocated)."""
     total = 0.0
     for _, g, m, k, n, count in matmuls:
         a, b, out = torch.randn(g, m, k), torch.randn(g, k, n), torch.empty(g, m, n)
         torch.bmm(a, b, out=out)
-        best = min(_time(lambda: torch.bmm(a, b, out=out)) for _ in range(repeats))  # noqa: B023
+        best = min(_cpu_time(lambda: torch.bmm(a, b, out=out)) for _ in range(repeats)) / 3  # noqa: B023
         total += best * count
     return total
 
 
-def _time(fn) -> float:
-    start = time.perf_counter()
-    fn()
-    return time.perf_counter() - start
+def _cpu_time(fn) -> float:
+    start = time.process_time()
+    for _ in range(3):
+        fn()
+    return time.process_time() - start
 
 
 def run_one(algo: str, env: str, seeds: int, updates: int, profile: bool) -> dict:
@@ -104,15 +105,16 @@ def run_one(algo: str, env: str, seeds: int, updates: int, profile: bool) -> dic
     agent = make_agent(algo, make_env, list(range(seeds)), {"total_timesteps": preset.total_timesteps})
     updates = min(updates, agent.num_updates)
     metric = np.zeros((updates, seeds))
-    collect_s = learn_s = 0.0
+    collect_s = learn_s = learn_cpu_s = 0.0
     usage = resource.getrusage(resource.RUSAGE_SELF)
     cpu, wall = time.process_time(), time.perf_counter()
     for u in range(updates):
         t0 = time.perf_counter()
         metric[u] = agent.collect()["paper_metric"]
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         agent.learn()
         learn_s += time.perf_counter() - t1
+        learn_cpu_s += time.process_time() - c1
         collect_s += t1 - t0
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     after = resource.getrusage(resource.RUSAGE_SELF)
@@ -124,13 +126,17 @@ def run_one(algo: str, env: str, seeds: int, updates: int, profile: bool) -> dic
         "algo": algo, "env": env, "seeds": seeds, "updates": updates,
         "env_steps_per_s": steps / wall, "wall_s": wall, "cpu_s": cpu,
         "system_s": after.ru_stime - usage.ru_stime, "collect_s": collect_s, "learn_s": learn_s,
+        "learn_cpu_s": learn_cpu_s, "env_steps_per_cpu_s": steps / cpu,
         "final_metric": float(metric[-1].mean()), "final_metric_min": float(metric[-1].min()),
         "mean_metric": float(metric.mean()),
         "update_gflop": update_flops / 1e9, "update_gflops_achieved": update_flops * updates / learn_s / 1e9,
+        # On CPU time: under a shared machine's load, wall time includes waiting for a core.
+        "update_gflops_per_cpu_s": update_flops * updates / learn_cpu_s / 1e9,
         "bmm_gflops_same_shapes": update_flops / reference_s / 1e9,
         "load_average": os.getloadavg()[0], "threads": torch.get_num_threads(),
     }
     row["fraction_of_bmm"] = row["update_gflops_achieved"] / row["bmm_gflops_same_shapes"]
+    row["fraction_of_bmm_cpu"] = row["update_gflops_per_cpu_s"] / row["bmm_gflops_same_shapes"]
     reference = REFERENCE.get((algo, env))
     if reference:
         row["vs_authors_one_seed"] = row["env_steps_per_s"] / reference
@@ -182,13 +188,18 @@ def main() -> int:
             if args.json:
                 args.json.write_text(json.dumps(rows, indent=1))
     print()
-    print(f"{'agent':6} {'task':17} {'seeds':>5} {'upd':>4} {'env-steps/s':>11} {'x authors':>9} {'wall s':>7} "
-          f"{'cpu s':>7} {'final':>7} {'mean':>7} {'GFLOP/s':>7} {'bmm':>6} {'frac':>5} {'load':>5}")
+    print("env-steps/s over all seeds on wall time (and on CPU time); update GFLOP/s on wall (CPU) time against "
+          "torch.bmm at the update's shapes")
+    print(f"{'agent':6} {'task':17} {'seeds':>5} {'upd':>4} {'env-steps/s':>11} {'(cpu)':>9} {'x authors':>9} "
+          f"{'wall s':>7} {'cpu s':>7} {'final':>7} {'mean':>7} {'GFLOP/s':>7} {'(cpu)':>6} {'bmm':>6} "
+          f"{'frac':>5} {'(cpu)':>5} {'load':>5}")
     for r in rows:
         print(f"{r['algo']:6} {r['env']:17} {r['seeds']:5d} {r['updates']:4d} {r['env_steps_per_s']:11,.0f} "
-              f"{r.get('vs_authors_one_seed', float('nan')):9.2f} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} "
-              f"{r['final_metric']:7.1f} {r['mean_metric']:7.1f} {r['update_gflops_achieved']:7.1f} "
-              f"{r['bmm_gflops_same_shapes']:6.1f} {r['fraction_of_bmm']:5.0%} {r['load_average']:5.1f}")
+              f"{r['env_steps_per_cpu_s']:9,.0f} {r.get('vs_authors_one_seed', float('nan')):9.2f} "
+              f"{r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['final_metric']:7.1f} {r['mean_metric']:7.1f} "
+              f"{r['update_gflops_achieved']:7.1f} {r['update_gflops_per_cpu_s']:6.1f} "
+              f"{r['bmm_gflops_same_shapes']:6.1f} {r['fraction_of_bmm']:5.0%} {r['fraction_of_bmm_cpu']:5.0%} "
+              f"{r['load_average']:5.1f}")
     return 0
 
 
