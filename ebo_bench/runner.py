@@ -77,7 +77,7 @@ def train(
     intra-op thread count, set here and recorded with the runs. ``on_update(update_index,
     metrics)`` is called after each update is recorded.
     """
-    from envs.core import TaskVectorEnv
+    from envs.core import TaskVectorEnv, keep_freed_memory_for_reuse
     from envs.registry import task_path
 
     seeds = check_seeds(seeds)
@@ -93,7 +93,7 @@ def train(
     gymnax_compat = gymnax_compat or preset.gymnax_compat
     overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **(overrides or {})}
     torch.set_num_threads(threads)
-    keep_freed_memory()
+    keep_freed_memory_for_reuse()
 
     def make_env(num_envs: int) -> TaskVectorEnv:
         return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
@@ -230,30 +230,6 @@ class _StopRequest:
                 signal.signal(signal.SIGINT, self._previous)
 
         return scope()
-
-
-def keep_freed_memory() -> bool:
-    """Ask glibc's malloc to keep freed memory instead of returning it to the OS.
-
-    Each minibatch step allocates and frees tens of MB of activations; by default glibc maps
-    blocks that large afresh every time (and unmaps them on free), so every step page-faults its
-    memory in again. On the 2-core VM this project is measured on that was half the CPU time of
-    an ECPPO update (1.9M page faults per update, 4.3 s of system time). Only speed changes.
-    Returns False (and does nothing) where the C library is not glibc.
-    """
-    import ctypes
-    import ctypes.util
-    import platform
-
-    if platform.system() != "Linux":
-        return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
-        return False
-    M_TRIM_THRESHOLD, M_TOP_PAD, M_MMAP_MAX = -1, -2, -4
-    return bool(mallopt(M_MMAP_MAX, 0) and mallopt(M_TRIM_THRESHOLD, 2**31 - 1) and mallopt(M_TOP_PAD, 64 << 20))
 
 
 def check_device(device: str) -> torch.device:

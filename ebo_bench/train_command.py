@@ -40,8 +40,9 @@ def _positive_int(text: str) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algo", required=True, choices=sorted(AGENTS), help="agent to train")
-    parser.add_argument("--env", required=True, help="Gymnax task id, e.g. CartPole-v1 (see `ebo-bench envs`)")
+    parser.add_argument("--algo", default="ppo", choices=sorted(AGENTS), help="agent to train (default: %(default)s)")
+    parser.add_argument("--env", default="CartPole-v1",
+                        help="Gymnax task id (default: %(default)s; see `ebo-bench envs`)")
     parser.add_argument("--seeds", type=parse_seeds, default=list(range(20)),
                         help="a count N (seeds 0..N-1), a list 3,5,8 or ranges 10-19 (default: 20)")
     parser.add_argument("--clip-eps", type=float, default=None,

@@ -39,13 +39,16 @@ GYMNAX_VERSIONS = ("1.0.1", "0.0.x")
 
 
 def keep_freed_memory_for_reuse() -> bool:
-    """Raise glibc's mmap and trim thresholds, once per process (Linux only).
+    """Make glibc's malloc keep freed memory for reuse, once per process (Linux only).
 
-    A batch of observations is megabytes (Pong: 15 MB at 1024 envs). By default glibc serves
-    such blocks with mmap and returns them to the OS when freed, so every step page-faults its
-    arrays back in: measured here, that made Pong 4.5x and MNISTBandit 2.8x slower at batch
-    1024. With the thresholds raised, freed blocks stay in the heap and are reused. Set
-    ``EBO_BENCH_KEEP_MALLOC=1`` to leave the allocator alone.
+    A batch of observations is megabytes (Pong: 15 MB at 1024 envs), and a training minibatch
+    step allocates and frees tens of MB of activations. By default glibc serves such blocks with
+    mmap and returns them to the OS when freed, so every step page-faults its arrays back in:
+    measured here, that made Pong 4.5x and MNISTBandit 2.8x slower at batch 1024, and was half
+    the CPU time of an ECPPO update (1.9M page faults, 4.3 s of system time per update). With
+    mmap off for the heap's blocks and trimming deferred, freed blocks stay and are reused; only
+    speed changes. Set ``EBO_BENCH_KEEP_MALLOC=1`` to leave the allocator alone. Returns whether
+    the settings took (False where the C library is not glibc).
     """
     global _MALLOC_TUNED
     if _MALLOC_TUNED is not None:
@@ -54,11 +57,10 @@ def keep_freed_memory_for_reuse() -> bool:
     if os.environ.get("EBO_BENCH_KEEP_MALLOC") == "1" or not sys.platform.startswith("linux"):
         return False
     try:
-        libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_mmap_threshold = -1, -3
-        _MALLOC_TUNED = bool(libc.mallopt(m_mmap_threshold, 32 * 2**20)) and bool(
-            libc.mallopt(m_trim_threshold, 512 * 2**20)
-        )
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+        m_trim_threshold, m_top_pad, m_mmap_max = -1, -2, -4
+        _MALLOC_TUNED = all(mallopt(option, value) for option, value in (
+            (m_mmap_max, 0), (m_trim_threshold, 2**31 - 1), (m_top_pad, 64 << 20)))
     except (OSError, AttributeError):  # not glibc
         pass
     return _MALLOC_TUNED

@@ -32,3 +32,10 @@ def test_envs_lists_every_task_with_its_spaces_and_semantics(capsys, monkeypatch
 def test_no_command_prints_help_and_fails(capsys):
     assert main([]) == 2
     assert "envs" in capsys.readouterr().out
+
+
+def test_train_runs_on_built_in_defaults():
+    from ebo_bench.cli import build_parser
+
+    args = build_parser().parse_args(["train"])
+    assert (args.algo, args.env, args.seeds, args.total_steps) == ("ppo", "CartPole-v1", list(range(20)), None)

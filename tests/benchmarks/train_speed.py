@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 import ebo_bench  # noqa: E402,F401
 from ebo_bench.agents import make_agent  # noqa: E402
 from ebo_bench.presets import paper_preset  # noqa: E402
-from ebo_bench.runner import keep_freed_memory  # noqa: E402
+from envs.core import keep_freed_memory_for_reuse  # noqa: E402
 
 UPDATES = {"CartPole-v1": 200, "Breakout-MinAtar": 122}
 # The authors' JAX code, one seed, env-steps/s on this machine; the issue's targets are multiples.
@@ -170,7 +170,7 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    keep_freed_memory()
+    keep_freed_memory_for_reuse()
     rows = []
     for env in args.envs:
         for algo in args.algos:
