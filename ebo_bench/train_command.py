@@ -68,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ebo_bench.results import ResultsStore, ResultsStoreError
     from ebo_bench.runner import ResumeError, train
+    from envs.registry import task_path
 
     overrides = {}
     if args.clip_eps is not None:
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bootstrap_truncation:
         overrides["bootstrap_truncation"] = True
     try:
+        task_path(args.env)  # an unknown task is refused before the database is created
         with ResultsStore(args.db) as store:
             result = train(
                 args.algo, args.env, args.seeds, store, overrides=overrides, total_timesteps=args.total_steps,

@@ -214,12 +214,14 @@ def test_cli_train_and_resume(tmp_path, capsys):
     assert "already finished" in capsys.readouterr().err
 
 
-def test_cli_argument_errors(capsys):
+def test_cli_argument_errors(capsys, tmp_path):
     with pytest.raises(SystemExit):
         cli.main(["train", "--algo", "dqn", "--env", "CartPole-v1"])
     assert "invalid choice: 'dqn'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["train", "--algo", "ppo", "--env", "CartPole-v1", "--seeds", "1,1"])
     assert "distinct" in capsys.readouterr().err
-    assert cli.main(["train", "--algo", "ppo", "--env", "NoSuchTask", "--no-progress"]) == 2
+    db = tmp_path / "never.db"
+    assert cli.main(["train", "--algo", "ppo", "--env", "NoSuchTask", "--no-progress", "--db", str(db)]) == 2
     assert "unknown task 'NoSuchTask'" in capsys.readouterr().err
+    assert not db.exists()
