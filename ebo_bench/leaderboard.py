@@ -41,6 +41,8 @@ KNOWN_BEST: dict[str, tuple[float, str]] = {
     "CartPole-v1": (500.0, "500 steps balanced, the time limit"),
     "Catch-bsuite": (1.0, "every ball caught (+1)"),
     "DeepSea-bsuite": (0.99, "treasure (+1) minus 15 right-moves at 0.01/15 each (size 15)"),
+    "UmbrellaChain-bsuite": (1.0, "umbrella choice right (+1); the fair +-1 coins before it have mean 0"),
+    "DiscountingChain-bsuite": (1.1, "the one chain that pays 1.1 (mapping_seed 0), reached within the limit"),
     "MNISTBandit-bsuite": (1.0, "every digit labelled correctly (+1)"),
     "FourRooms-misc": (1.0, "goal reached (+1) within the time limit"),
 }
@@ -250,16 +252,16 @@ def random_policy_return(env: str, env_kwargs: dict[str, Any] | None = None, gym
     return mean, error, int(values.size)
 
 
-def random_returns(cells: Any, cache: Path | None) -> Any:
-    """The random-policy return of every task in ``cells``, reusing ``cache`` (a random_policy.csv)
-    rows measured the same way."""
+def random_returns(cells: Any, caches: Sequence[Path]) -> Any:
+    """The random-policy return of every task in ``cells``, reusing rows measured the same way
+    from ``caches`` (random_policy.csv files, the first that has a task wins)."""
     import pandas as pd
 
     wanted = cells[["env", "gymnax_compat", "env_kwargs"]].drop_duplicates().reset_index(drop=True)
-    known = pd.DataFrame(columns=list(RANDOM_FIELDS))
-    if cache is not None and cache.is_file():
-        known = pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
-                            keep_default_na=False)
+    known = pd.concat([pd.DataFrame(columns=list(RANDOM_FIELDS))] + [
+        pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
+                    keep_default_na=False)
+        for cache in caches if cache.is_file()], ignore_index=True)
     rows = []
     for env, compat, kwargs in wanted.itertuples(index=False):
         hit = known[(known["env"] == env) & (known["gymnax_compat"] == compat) & (known["env_kwargs"] == kwargs)
@@ -267,7 +269,11 @@ def random_returns(cells: Any, cache: Path | None) -> Any:
         if len(hit):
             rows.append({k: hit.iloc[0][k] for k in RANDOM_FIELDS})
             continue
-        mean, error, n = random_policy_return(env, json.loads(kwargs or "{}"), compat or "0.0.x")
+        try:
+            mean, error, n = random_policy_return(env, json.loads(kwargs or "{}"), compat or "0.0.x")
+        except FileNotFoundError as error:  # a task's data (MNIST) is missing: say so, no traceback
+            raise LeaderboardError(f"measuring the random-policy return of {env} (a normalisation bound): "
+                                   f"{error}") from None
         rows.append({"env": env, "gymnax_compat": compat, "env_kwargs": kwargs, "method": RANDOM_METHOD,
                      "episodes": n, "random_return": mean, "random_return_se": error})
     out = pd.DataFrame(rows, columns=list(RANDOM_FIELDS)).astype(
@@ -300,22 +306,27 @@ def task_summary(scores: Any) -> Any:
 
 def normalisation_bounds(summary: Any, randoms: Any) -> Any:
     """Per task: ``low`` = random-policy return, ``high`` = best known return (analytic, else
-    the best agent mean in the table, final or over training), with its source."""
+    the best agent's final mean in the table), with its source. A task is ``usable`` for the
+    aggregates only if ``high`` is clearly above ``low``: by more than 1.96 standard errors of the
+    random-policy estimate, else its normalised scores would be noise divided by noise.
+
+    The best-agent bound uses final scores only: the paper's metric is 0 until an env's first
+    episode ends, so on tasks with negative returns (MountainCar, Acrobot) the mean over training
+    is lifted by those zeros and is not a return any policy achieves."""
     import pandas as pd
 
     rows = []
     for env, group in summary.groupby("env", sort=False):
-        low = float(randoms.loc[randoms["env"] == env, "random_return"].iloc[0])
+        random_row = randoms.loc[randoms["env"] == env].iloc[0]
+        low, low_se = float(random_row["random_return"]), float(random_row["random_return_se"])
         if env in KNOWN_BEST:
             high, source = KNOWN_BEST[env]
             kind = "analytic"
         else:
-            best = group.assign(best=np.maximum(group["final_mean"], group["auc_mean"])).sort_values(
-                ["best", "agent"], ascending=[False, True]).iloc[0]
-            which = "final" if best["final_mean"] >= best["auc_mean"] else "mean over training"
-            high, source, kind = float(best["best"]), f"{best['agent']}, {which}", "best agent"
+            best = group.sort_values(["final_mean", "agent"], ascending=[False, True]).iloc[0]
+            high, source, kind = float(best["final_mean"]), f"{best['agent']}, final", "best agent"
         rows.append({"env": env, "low": low, "high": high, "high_kind": kind, "high_source": source,
-                     "usable": bool(high > low)})
+                     "usable": bool(high - low > 1.96 * low_se)})
     return pd.DataFrame(rows)
 
 
@@ -470,17 +481,19 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
     lines += ["## Normalisation bounds", "",
               "Scores are min-max normalised per task, (score - random) / (best known - random). "
               f"Random-policy return: {RANDOM_METHOD}, the tasks' paper parameters and Gymnax semantics (mean ± "
-              "standard error over those episodes). Best known return: analytic where known, else the best agent "
-              "mean in this table (final or over training), flagged *best agent* - a moving bound, only as good as "
-              "the agents.", ""]
+              "standard error over those episodes). Best known return: analytic where known, else the best agent's "
+              "final mean in this table, flagged *best agent* - a moving bound, only as good as the agents (final "
+              "only: the metric is 0 until an env's first episode ends, which lifts the mean over training on "
+              "tasks with negative returns). A task whose best known return is not above the random-policy return "
+              "by more than 1.96 of its standard errors is left out of the aggregates.", ""]
     brow = []
     for r in bounds.itertuples(index=False):
         rr = randoms.set_index("env").loc[r.env]
         brow.append([r.env, _pm(r.low, float(rr["random_return_se"])), int(rr["episodes"]), _fmt(r.high),
-                     f"{r.high_kind}: {r.high_source}" + ("" if r.usable else " - not above random: left out")])
+                     f"{r.high_kind}: {r.high_source}" + ("" if r.usable else " - not clearly above random: left out")])
     lines += [_table(["task", "random-policy return", "episodes", "best known return", "source"], brow), ""]
     if len(dropped):
-        lines += [f"Left out of the aggregates (best known not above random): {', '.join(dropped['env'])}.", ""]
+        lines += [f"Left out of the aggregates (best known not clearly above random): {', '.join(dropped['env'])}.", ""]
 
     frames: dict[str, Any] = {"summary": summary, "bounds": bounds, "scores": scores, "agents": agents,
                               "envs": envs, "tier": tier}
@@ -523,7 +536,11 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
         lines += ["## Regret of ECPPO c=0.2 relative to PPO c=0.2 (Figure 5)", "", tier + ".", "",
                   "Regret = best known return - mean over training; relative regret = regret(ecppo-c0.2) / "
                   "regret(ppo-c0.2), lower is better (< 1: ECPPO better). Grouped by the PPO clip range with the best "
-                  "mean over training (c=0.1 best: more clipping helps the baseline; c=0.4: less).", ""]
+                  "mean over training (c=0.1 best: more clipping helps the baseline; c=0.4: less). Where PPO's regret "
+                  "is not positive the ratio is undefined and shown as 1 if ECPPO's is not positive either, else inf; "
+                  "a negative regret means the mean over training lies above the best known final return (on tasks "
+                  "with negative returns, the metric's zeros before an env's first finished episode lift the mean).",
+                  ""]
         lines += [_table(["task", "best PPO clip", "regret ecppo-c0.2", "regret ppo-c0.2", "relative"],
                          [[r.env, r.best_baseline, _fmt(r.regret_ecppo), _fmt(r.regret_ppo), _fmt(r.relative_regret, 3)]
                           for r in regret.sort_values(["best_baseline", "env"]).itertuples(index=False)]), ""]
@@ -680,7 +697,10 @@ def generate(db: str | Path | None = None, from_csv: str | Path | None = None, o
     else:
         curves, cells = load_database(db if db is not None else default_db)
     out.mkdir(parents=True, exist_ok=True)
-    randoms = random_returns(cells, out / "random_policy.csv")
+    # An export carries its measured random-policy returns: regenerating from it needs no env.
+    caches = ([Path(from_csv).with_name("random_policy.csv")] if from_csv is not None else []) + [
+        out / "random_policy.csv"]
+    randoms = random_returns(cells, caches)
     readme, frames = build_readme(curves, cells, randoms, reps, figures)
     written = []
     for name, text in (("results.csv", _csv(curves)), ("cells.csv", _csv(cells)),

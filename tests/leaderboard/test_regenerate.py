@@ -91,3 +91,39 @@ def test_missing_and_empty_database(tmp_path, capsys):
     (tmp_path / "not.db").write_text("hello")
     with pytest.raises(LeaderboardError, match="not an SQLite database"):
         generate(db=tmp_path / "not.db", out=tmp_path / "out")
+
+
+def test_export_regenerates_elsewhere_from_its_own_random_returns(tmp_path, monkeypatch):
+    """A fresh clone regenerates the committed leaderboard into any folder without measuring a
+    random policy again (MNISTBandit's would need the MNIST files)."""
+    import ebo_bench.leaderboard as lb
+
+    db = tmp_path / "fixture.db"
+    fixture_database(db)
+    first = tmp_path / "first"
+    generate(db=db, out=first, reps=50, figures=False)
+
+    def unavailable(env, *args, **kwargs):
+        raise AssertionError(f"random policy of {env} measured again")
+
+    monkeypatch.setattr(lb, "random_policy_return", unavailable)
+    elsewhere = tmp_path / "elsewhere"
+    generate(from_csv=first / "results.csv", out=elsewhere, reps=50, figures=False)
+    assert digest(elsewhere) == digest(first)
+
+
+def test_missing_task_data_for_a_bound_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("EBO_BENCH_MNIST_DIR", str(tmp_path / "no-mnist"))
+    import envs.bsuite.mnist_bandit as mnist
+
+    monkeypatch.setattr(mnist, "MIRRORS", ())  # offline: nothing to download from
+    db = tmp_path / "mnist.db"
+    with ResultsStore(db) as store:
+        config = {"algo": "ppo", "env": "MNISTBandit-bsuite", "env_kwargs": {}, "gymnax_compat": "0.0.x",
+                  "agent": {"clip_eps": 0.2, "total_timesteps": 8192}}
+        job_id, run_ids = store.create_job("ppo", "MNISTBandit-bsuite", [0], config, "h", {"device": "cpu",
+                                           "torch_threads": 1}, 1, {"package_version": "0.1.0"})
+        store.record_update(job_id, run_ids, 0, {"paper_metric": np.array([0.1]), "env_steps": np.array([8192])})
+        store.finish_job(job_id, "finished")
+    with pytest.raises(LeaderboardError, match="random-policy return of MNISTBandit-bsuite.*no-mnist"):
+        generate(db=db, out=tmp_path / "out", reps=10, figures=False)

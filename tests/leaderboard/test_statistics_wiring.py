@@ -81,3 +81,19 @@ def test_regret_and_grouping_by_best_baseline_clip():
 def test_wall_time_adds_resumed_segments():
     assert lb._wall_time([1.0, 2.0, 3.0]) == 3.0
     assert lb._wall_time([1.0, 2.0, 0.5, 1.5]) == 3.5  # interrupted at 2 s, resumed for 1.5 s
+
+
+def test_best_agent_bound_is_a_final_score_and_must_stand_clear_of_random():
+    # MountainCar-like: the metric's zeros before the first finished episode lift the mean over
+    # training (-100) above every final score (-200); that mean is no achievable return.
+    values = {("ppo-c0.2", "MountainCar-v0", s): [0.0, -200.0] for s in range(3)}
+    values.update({("ppo-c0.2", "MetaMaze-misc", s): [7.0, 7.7] for s in range(3)})
+    summary = lb.task_summary(lb.per_seed_scores(curves_frame(values)))
+    randoms = pd.DataFrame({"env": ["MountainCar-v0", "MetaMaze-misc"], "random_return": [-200.0, 7.6],
+                            "random_return_se": [0.0, 0.5], "episodes": [256, 256]})
+    bounds = lb.normalisation_bounds(summary, randoms).set_index("env")
+    assert bounds.loc["MountainCar-v0", "high"] == -200.0 and not bounds.loc["MountainCar-v0", "usable"]
+    # 7.7 is above 7.6, but by less than 1.96 standard errors of the random estimate (0.98)
+    assert bounds.loc["MetaMaze-misc", "high"] == pytest.approx(7.7) and not bounds.loc["MetaMaze-misc", "usable"]
+    randoms.loc[1, "random_return_se"] = 0.01
+    assert lb.normalisation_bounds(summary, randoms).set_index("env").loc["MetaMaze-misc", "usable"]
