@@ -470,6 +470,7 @@ class PPOAgent:
         self.obs_shape = tuple(self.env.single_observation_space.shape)
         self.obs_features = int(np.prod(self.obs_shape))
         self.num_actions = int(self.env.single_action_space.n)
+        self.binary_obs = bool(getattr(getattr(self.env, "task", None), "binary_observation", False))
         self.steps_per_update = E * c.num_steps  # per seed
         self.num_updates = c.num_updates
         self.update_index = 0  # updates completed
@@ -514,10 +515,13 @@ class PPOAgent:
     # ---- helpers ------------------------------------------------------------------------
 
     def _to_tensor(self, obs: np.ndarray) -> Tensor:
-        """Env observations ``[S*E, *obs_shape]`` as ``[S, E, D]`` in their own dtype (MinAtar's
-        booleans stay one byte in the rollout buffer; networks get floats)."""
-        # A copy: the buffer is the env's, which may reuse it.
-        return torch.from_numpy(np.array(obs)).view(self.num_seeds, -1, self.obs_features).to(self.device)
+        """Env observations ``[S*E, *obs_shape]`` as ``[S, E, D]``: in one byte where the task's
+        observations are binary (MinAtar, Pong, DeepSea, Catch; exact, and a quarter of the rollout
+        buffer's memory traffic, which the minibatch gathers are bound by), else in their own dtype.
+        Networks get floats."""
+        # A copy either way: the buffer is the env's, which may reuse it.
+        array = obs.astype(np.uint8) if self.binary_obs else np.array(obs)
+        return torch.from_numpy(array).view(self.num_seeds, -1, self.obs_features).to(self.device)
 
     def learning_rate(self) -> float:
         """PureJaxRL's schedule: ``lr (1 - update / num_updates)``, one step down per update."""

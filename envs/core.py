@@ -128,6 +128,9 @@ class Task:
     observation_dtype: ClassVar[type] = np.float32
     observation_low: ClassVar[float] = -np.inf
     observation_high: ClassVar[float] = np.inf
+    # Every observation entry is 0 or 1 (grids of one-hot channels): agents may store them in a
+    # byte without loss.
+    binary_observation: ClassVar[bool] = False
     reward_dtype: ClassVar[type] = np.float32
     # True when neither reset nor step draws randomness (the seed changes nothing).
     deterministic: ClassVar[bool] = False

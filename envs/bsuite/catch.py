@@ -53,6 +53,7 @@ class Catch(Task):
     num_actions = 3
     observation_low = 0.0
     observation_high = 1.0
+    binary_observation = True
 
     def __init__(self, gymnax_compat: str = "1.0.1", **params):
         super().__init__(gymnax_compat, **params)

@@ -133,6 +133,7 @@ class DeepSea(Task):
     num_actions = 2
     observation_low = 0.0
     observation_high = 1.0
+    binary_observation = True
     deterministic = True  # default parameters; see __init__
 
     def __init__(self, gymnax_compat: str = "1.0.1", **params):

@@ -138,6 +138,7 @@ class SpaceInvaders(Task):
     observation_shape = (10, 10, 6)
     observation_low = 0.0
     observation_high = 1.0
+    binary_observation = True
     deterministic = True
 
     def __init__(self, gymnax_compat: str = "1.0.1", **params: Any):

@@ -68,6 +68,7 @@ class Pong(Task):
     observation_shape = (30, 40, 3)  # (height, width, 3); set per instance from Params
     observation_low = 0.0
     observation_high = 1.0
+    binary_observation = True
     deterministic = True
 
     def __init__(self, gymnax_compat: str = "1.0.1", **params):

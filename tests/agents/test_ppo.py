@@ -368,3 +368,24 @@ def test_restored_agent_continues_identically(variant):
     for name, value in original.metrics.items():
         np.testing.assert_array_equal(value, restored.metrics[name], err_msg=name)
     assert restored.update_index == 2 and restored.optimizer_steps == original.optimizer_steps
+
+
+def test_binary_observations_are_stored_in_a_byte_without_changing_training(monkeypatch):
+    from envs.bsuite.catch import Catch
+
+    def catch(n):
+        return TaskVectorEnv(task_path("Catch-bsuite"), num_envs=n, gymnax_compat="0.0.x")
+
+    def run():
+        agent = P.ecppo(catch, [0, 1], SMALL)
+        metrics = {**agent.collect(), **agent.learn()}
+        return agent, metrics
+
+    compact, compact_metrics = run()
+    assert compact.rollout["obs"].dtype == torch.uint8
+    monkeypatch.setattr(Catch, "binary_observation", False)
+    full, full_metrics = run()
+    assert full.rollout["obs"].dtype == torch.float32
+    assert torch.equal(compact.rollout["obs"].float(), full.rollout["obs"])
+    for name, value in full_metrics.items():
+        np.testing.assert_array_equal(compact_metrics[name], value, err_msg=name)

@@ -39,6 +39,8 @@ def test_random_rollout_stays_in_spaces_with_gymnax_dtypes(gymnax_id):
         obs, reward, terminated, truncated, info = env.step(actions)
         assert obs.shape == (16, *task.observation_shape) and obs.dtype == task.observation_dtype
         assert obs in env.observation_space, f"observation outside {env.single_observation_space}"
+        if task.binary_observation:  # the promise agents rely on to store observations in a byte
+            assert np.isin(obs, (0, 1)).all()
         assert reward.shape == (16,) and reward.dtype == task.reward_dtype
         assert terminated.dtype == np.bool_ and truncated.dtype == np.bool_
         if "final_obs" in info:
