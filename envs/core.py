@@ -21,6 +21,7 @@ whose rules changed between versions read ``self.gymnax_compat`` too.
 
 from __future__ import annotations
 
+import abc
 import ctypes
 import dataclasses
 import importlib
@@ -112,7 +113,7 @@ def take_rows(state: Any, index: np.ndarray) -> Any:
 # The kernel.
 
 
-class Task:
+class Task(abc.ABC):
     """A Gymnax task as a batched kernel. Subclasses set the class attributes and define
     ``reset``, ``step`` and ``observe`` (and ``sample_noise`` when the step is random).
 
@@ -158,23 +159,23 @@ class Task:
         steps = getattr(self.params, "max_steps_in_episode", 1)
         require_positive(self.gymnax_id, "max_steps_in_episode", steps)
 
+    @abc.abstractmethod
     def reset(self, rng: BatchRandom) -> Any:
         """Initial states for the ``rng.num_envs`` envs that ``rng`` covers."""
-        raise NotImplementedError
 
     def sample_noise(self, rng: BatchRandom) -> Any:
         """Every random draw one step needs, as a dataclass of arrays (None: deterministic).
         Tests inject Gymnax's own draws here."""
         return None
 
+    @abc.abstractmethod
     def step(self, state: Any, action: np.ndarray, noise: Any) -> tuple[Any, np.ndarray, np.ndarray]:
         """``(next_state, reward, terminated)`` of one transition per env. Pure: never writes
         into ``state``'s arrays (an unchanged field may be passed through as the same array)."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def observe(self, state: Any) -> np.ndarray:
         """Observations, shape ``(batch, *observation_shape)``."""
-        raise NotImplementedError
 
     def on_autoreset(self, final_state: Any, reset_state: Any) -> Any:
         """What a reset state keeps from the episode that just ended (DeepSea's counters)."""
