@@ -127,3 +127,21 @@ def test_missing_task_data_for_a_bound_is_a_clear_error(tmp_path, monkeypatch):
         store.finish_job(job_id, "finished")
     with pytest.raises(LeaderboardError, match="random-policy return of MNISTBandit-bsuite.*no-mnist"):
         generate(db=db, out=tmp_path / "out", reps=10, figures=False)
+
+
+def test_jobs_of_one_configuration_pool_their_seeds(tmp_path):
+    """A second sweep with new seeds (--seeds 5-9 after --seeds 5) adds them to the same cells;
+    a seed trained twice counts once, from the later job."""
+    db = tmp_path / "two.db"
+    config = {"algo": "ppo", "env": "Catch-bsuite", "env_kwargs": {}, "gymnax_compat": "0.0.x",
+              "agent": {"clip_eps": 0.2, "total_timesteps": 8192}}
+    with ResultsStore(db) as store:
+        for seeds, level in (([0, 1, 2], 0.1), ([2, 3], 0.5)):
+            job_id, run_ids = store.create_job("ppo", "Catch-bsuite", seeds, config, "same-hash",
+                                               {"device": "cpu", "torch_threads": 1}, 1, {"package_version": "0"})
+            store.record_update(job_id, run_ids, 0, {"paper_metric": np.full(len(seeds), level),
+                                                     "env_steps": np.full(len(seeds), 8192)})
+            store.finish_job(job_id, "finished")
+    curves, cells = load_database(db)
+    assert cells["seeds"].tolist() == ["0-3"] and cells["num_seeds"].tolist() == [4]
+    assert curves.sort_values("seed")["paper_metric"].tolist() == [0.1, 0.1, 0.5, 0.5]
