@@ -470,7 +470,7 @@ class PPOAgent:
         self.obs_shape = tuple(self.env.single_observation_space.shape)
         self.obs_features = int(np.prod(self.obs_shape))
         self.num_actions = int(self.env.single_action_space.n)
-        self.binary_obs = bool(getattr(getattr(self.env, "task", None), "binary_observation", False))
+        self.binary_obs = self.env.task.binary_observation
         self.steps_per_update = E * c.num_steps  # per seed
         self.num_updates = c.num_updates
         self.update_index = 0  # updates completed

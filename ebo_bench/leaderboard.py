@@ -258,10 +258,9 @@ def random_returns(cells: Any, caches: Sequence[Path]) -> Any:
     import pandas as pd
 
     wanted = cells[["env", "gymnax_compat", "env_kwargs"]].drop_duplicates().reset_index(drop=True)
-    known = pd.concat([pd.DataFrame(columns=list(RANDOM_FIELDS))] + [
-        pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
-                    keep_default_na=False)
-        for cache in caches if cache.is_file()], ignore_index=True)
+    found = [pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
+                         keep_default_na=False) for cache in caches if cache.is_file()]
+    known = pd.concat(found, ignore_index=True) if found else pd.DataFrame(columns=list(RANDOM_FIELDS))
     rows = []
     for env, compat, kwargs in wanted.itertuples(index=False):
         hit = known[(known["env"] == env) & (known["gymnax_compat"] == compat) & (known["env_kwargs"] == kwargs)
