@@ -28,32 +28,24 @@ from __future__ import annotations
 
 import dataclasses
 import io
-import math
 import pickle
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
+from ebo_bench.deep.distributions import DiagonalLaplace, Ensemble
+from ebo_bench.deep.nets import ACTIVATIONS, StackedMLP, orthogonal, stacked_mlp  # noqa: F401 (orthogonal: tests)
+from ebo_bench.deep.optim import Adam, clip_grad_norm_per_seed_, per_seed_grad_norm  # noqa: F401
+from ebo_bench.deep.targets import generalized_advantages
 from ebo_bench.episodes import EpisodeStats
 from ebo_bench.seeding import env_seeds, torch_generators
+from ebo_bench.settings import coerce
 
 # --------------------------------------------------------------------------------------
 # Configuration
-
-ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
-    "relu": torch.relu,
-    "leaky_relu": torch.nn.functional.leaky_relu,  # slope 0.01, as flax's
-    "tanh": torch.tanh,
-}
-ACTIVATIONS_INPLACE: dict[str, Callable[[Tensor], Tensor]] = {
-    "relu": torch.relu_,
-    "leaky_relu": torch.nn.functional.leaky_relu_,
-    "tanh": torch.tanh_,
-}
-
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
@@ -136,11 +128,7 @@ class PPOConfig:
 
     def replace(self, **changes: Any) -> PPOConfig:
         """A copy with ``changes``; an unknown name is a ``ValueError`` listing the valid ones."""
-        valid = [f.name for f in dataclasses.fields(self)]
-        unknown = sorted(set(changes) - set(valid))
-        if unknown:
-            raise ValueError(f"unknown PPO setting(s) {unknown}; valid settings are {valid}")
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **coerce(self, changes, f"{type(self).__name__.removesuffix('Config')} setting"))
 
 
 # The three agents of the paper's comparison (the PPO baselines differ only in clip_eps).
@@ -153,38 +141,6 @@ LAPLACE_ECPPO_CONFIG = PPOConfig(critic="laplace", ensemble_size=5, epistemic_cl
 
 # --------------------------------------------------------------------------------------
 # The paper's equations. Each works on any leading batch shape (seeds, members, ...).
-
-
-def generalized_advantages(
-    rewards: Tensor, values: Tensor, next_values: Tensor, terminated: Tensor, done: Tensor,
-    gamma: float, gae_lambda: float,
-) -> Tensor:
-    """GAE (Schulman et al. 2016) by a reverse scan over the leading time axis.
-
-    ``delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t)`` and
-    ``A_t = delta_t + gamma lambda (1 - done_t) A_{t+1}``, with ``A_T = 0``.
-
-    Parameters
-    ----------
-    rewards, terminated, done : [T, ...]
-        ``terminated``: no bootstrap from the successor; ``done``: the episode ended here (the
-        trace is cut). PureJaxRL on Gymnax 0.0.x has ``terminated = done``.
-    values, next_values : [T, ...]
-        ``V(s_t)`` and the value of the true successor ``s'_t`` (``V(s_{t+1})`` except where
-        an episode ended, where it is ignored, or bootstraps a truncation). Broadcasting lets
-        one reward sequence serve K critic members (rewards ``[T, S, 1, E]`` against values
-        ``[T, S, K, E]``), each member with its own values.
-    """
-    not_terminated = 1.0 - terminated.to(values.dtype)
-    not_done = 1.0 - done.to(values.dtype)
-    deltas = rewards + gamma * not_terminated * next_values - values
-    decay = gamma * gae_lambda * not_done
-    advantages = torch.empty_like(deltas)
-    running = torch.zeros_like(deltas[0])
-    for t in range(deltas.shape[0] - 1, -1, -1):
-        running = deltas[t] + decay[t] * running
-        advantages[t] = running
-    return advantages
 
 
 def population_std(x: Tensor, dim: int | tuple[int, ...], keepdim: bool = False) -> Tensor:
@@ -225,226 +181,6 @@ def clipped_value_loss(values: Tensor, old_values: Tensor, targets: Tensor, clip
     """Per-sample ``0.5 max((V - R)^2, (V_old + clip(V - V_old, -c, c) - R)^2)``."""
     clipped = old_values + (values - old_values).clamp(-clip_eps, clip_eps)
     return 0.5 * torch.maximum((values - targets).square(), (clipped - targets).square())
-
-
-# --------------------------------------------------------------------------------------
-# Seed-stacked networks
-
-
-class StackedMLP(nn.Module):
-    """S seeds x M members of a two-hidden-layer MLP ``D -> H -> H -> out``, parameters stacked.
-
-    Parameters: ``w1 [S, D, M*H]`` (member m in columns ``m*H .. (m+1)*H``), ``b1 [S, 1, M*H]``,
-    then ``[S*M, ...]`` for the other layers. ``forward``: ``[S, B, D] -> [S, M, B, out]``.
-    """
-
-    def __init__(self, num_seeds: int, members: int, in_features: int, hidden: int, out_features: int,
-                 activation: str):
-        super().__init__()
-        S, M, H = num_seeds, members, hidden
-        self.shape = (S, M, in_features, H, out_features)
-        self.activation = activation
-        self.w1 = nn.Parameter(torch.zeros(S, in_features, M * H))
-        self.b1 = nn.Parameter(torch.zeros(S, 1, M * H))
-        self.w2 = nn.Parameter(torch.zeros(S * M, H, H))
-        self.b2 = nn.Parameter(torch.zeros(S * M, 1, H))
-        self.w3 = nn.Parameter(torch.zeros(S * M, H, out_features))
-        self.b3 = nn.Parameter(torch.zeros(S * M, 1, out_features))
-
-    def layers(self) -> list[Tensor]:
-        return [self.w1, self.b1, self.w2, self.b2, self.w3, self.b3]
-
-    def forward(self, x: Tensor) -> Tensor:
-        return stacked_mlp(self.layers(), x, self.shape[1], self.activation)
-
-    @torch.no_grad()
-    def orthogonal_init_(self, generators: Sequence[torch.Generator], head_gain: float,
-                         bias_std: float = 0.0) -> None:
-        """PureJaxRL's init, per seed from its own generator: orthogonal kernels (gain sqrt 2,
-        head ``head_gain``), zero biases (or ``N(0, bias_std^2)``, for the prior networks)."""
-        S, M, D, H, O = self.shape
-        for s, generator in enumerate(generators):
-            for m in range(M):
-                k = s * M + m
-                self.w1[s, :, m * H:(m + 1) * H] = orthogonal((D, H), math.sqrt(2), generator)
-                self.w2[k] = orthogonal((H, H), math.sqrt(2), generator)
-                self.w3[k] = orthogonal((H, O), head_gain, generator)
-                if bias_std > 0:
-                    self.b1[s, 0, m * H:(m + 1) * H] = bias_std * torch.randn(H, generator=generator)
-                    self.b2[k, 0] = bias_std * torch.randn(H, generator=generator)
-                    self.b3[k, 0] = bias_std * torch.randn(O, generator=generator)
-
-
-def stacked_mlp(layers: Sequence[Tensor], x: Tensor, members: int, activation: str) -> Tensor:
-    """The forward pass of ``StackedMLP`` on explicit parameters (Laplace candidates use it)."""
-    w1, b1, w2, b2, w3, b3 = layers
-    (S, B, D), M, H = x.shape, members, w2.shape[-1]
-    act = ACTIVATIONS_INPLACE[activation]  # on the fresh matmul outputs: no extra tensor per layer
-    if M == 1:
-        h = act(torch.baddbmm(b1, x, w1))
-    elif D <= H:
-        # A narrow input (CartPole's 4 features): replicating it per member costs less than
-        # moving the members' wide hidden layer into [S*M] layout (and back, in the backward pass).
-        x = x.unsqueeze(1).expand(S, M, B, D).reshape(S * M, B, D)
-        w1 = w1.view(S, D, M, H).transpose(1, 2).reshape(S * M, D, H)
-        b1 = b1.view(S, 1, M, H).transpose(1, 2).reshape(S * M, 1, H)
-        h = act(torch.baddbmm(b1, x, w1))
-    else:
-        # A wide input (MinAtar's 400): one [S, D, M*H] matmul, then members to the batch axis.
-        h = act(torch.baddbmm(b1, x, w1)).view(S, B, M, H).transpose(1, 2).reshape(S * M, B, H)
-    h = act(torch.baddbmm(b2, h, w2))
-    return torch.baddbmm(b3, h, w3).view(S, M, B, -1)
-
-
-def orthogonal(shape: tuple[int, int], gain: float, generator: torch.Generator) -> Tensor:
-    """An orthogonal ``[in, out]`` kernel, as flax's ``orthogonal`` initialiser draws it."""
-    kernel = torch.empty(shape)
-    return nn.init.orthogonal_(kernel, gain=gain, generator=generator)
-
-
-class Adam:
-    """optax's ``adam`` (eps outside the square root, ``eps_root`` 0) over a list of tensors, with
-    the learning rate set per step. Elementwise, so over stacked seeds it is S independent Adams."""
-
-    def __init__(self, parameters: Sequence[Tensor], eps: float, b1: float = 0.9, b2: float = 0.999):
-        self.parameters = list(parameters)
-        self.eps, self.b1, self.b2 = eps, b1, b2
-        self.count = 0
-        self.mu = [torch.zeros_like(p) for p in self.parameters]
-        self.nu = [torch.zeros_like(p) for p in self.parameters]
-
-    @torch.no_grad()
-    def step(self, lr: float) -> None:
-        """``p <- p - lr * mu_hat / (sqrt(nu_hat) + eps)`` with bias-corrected moments."""
-        self.count += 1
-        correction1 = 1 - self.b1**self.count
-        correction2 = 1 - self.b2**self.count
-        for p, mu, nu in zip(self.parameters, self.mu, self.nu, strict=True):
-            g = p.grad
-            mu.mul_(self.b1).add_(g, alpha=1 - self.b1)
-            nu.mul_(self.b2).addcmul_(g, g, value=1 - self.b2)
-            denominator = (nu / correction2).sqrt_().add_(self.eps)
-            p.addcdiv_(mu, denominator, value=-lr / correction1)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"count": self.count, "mu": self.mu, "nu": self.nu}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.count = int(state["count"])
-        for mine, saved in zip((*self.mu, *self.nu), (*state["mu"], *state["nu"]), strict=True):
-            mine.copy_(saved)
-
-
-def per_seed_grad_norm(parameters: Sequence[Tensor], num_seeds: int) -> Tensor:
-    """The global gradient norm of each seed, [S] (every parameter has a leading seed axis,
-    possibly merged with a member axis)."""
-    total = torch.zeros(num_seeds, device=parameters[0].device)
-    for p in parameters:
-        if p.grad is not None:
-            total += p.grad.reshape(num_seeds, -1).square().sum(1)
-    return total.sqrt()
-
-
-def clip_grad_norm_per_seed_(parameters: Sequence[Tensor], num_seeds: int, max_norm: float) -> Tensor:
-    """optax's ``clip_by_global_norm`` applied to each seed's gradients separately; returns the
-    norms before clipping."""
-    norms = per_seed_grad_norm(parameters, num_seeds)
-    scale = torch.clamp(max_norm / norms, max=1.0)  # norm == 0 gives inf, clamped to 1
-    for p in parameters:
-        if p.grad is not None:
-            p.grad.view(num_seeds, -1).mul_(scale[:, None])
-    return norms
-
-
-# --------------------------------------------------------------------------------------
-# Laplace critic (Laplace-ECPPO)
-
-
-class DiagonalLaplace:
-    """A diagonal Laplace posterior over a seed-stacked critic's parameters (appendix Alg. 3).
-
-    The candidate critics are ``theta + z_k / sqrt(F / m)`` with ``z_k ~ N(0, I)`` drawn once at
-    initialisation and kept (the notebook does not resample them). After every optimiser step
-    ``F <- (1 - alpha) F + [1 / Lambda_p^2 + n mean_i g_i^2 / sigma^2]`` and
-    ``m <- (1 - alpha) m + 1``, where ``g_i`` is the gradient of the value output of sample ``i``,
-    ``n`` the number of samples seen before this step, and ``Lambda_p = Lambda / sqrt(fan_in)``.
-    """
-
-    def __init__(self, critic: StackedMLP, config: PPOConfig, generators: Sequence[torch.Generator]):
-        S, M, D, H, O = critic.shape
-        K = config.ensemble_size
-        self.config = config
-        self.num_seeds = S
-        fan_in = [D, 1, H, 1, H, 1]  # kernels: their input size; biases: 1 (the notebook's max(1, 0))
-        self.prior_precision = [
-            torch.full_like(p, fan / config.laplace_prior_scale**2)
-            for p, fan in zip(critic.layers(), fan_in, strict=True)
-        ]
-        self.fisher = [prec.clone() for prec in self.prior_precision]
-        self.count = 1.0
-        # z_k for each seed from the seed's own generator: [S, K, *parameter shape per seed].
-        self.noise = []
-        for p in critic.layers():
-            draws = torch.stack([torch.randn((K, *p.shape[1:]), generator=g) for g in generators])
-            self.noise.append(draws.to(p.device))
-
-    def candidate_layers(self, layers: Sequence[Tensor]) -> list[Tensor]:
-        """The K candidates' parameters in ``StackedMLP`` layout with K members:
-        ``w1 [S, D, K*H]``, ``b1 [S, 1, K*H]``, then ``[S*K, ...]``."""
-        S, K = self.num_seeds, self.config.ensemble_size
-        candidates = []
-        for i, (p, z, fisher) in enumerate(zip(layers, self.noise, self.fisher, strict=True)):
-            std = (self.count / fisher).sqrt()  # 1 / sqrt(F / m)
-            theta = p.reshape(S, 1, *p.shape[1:]) + z * std.reshape(S, 1, *p.shape[1:])  # [S, K, ...]
-            if i < 2:  # first layer: members side by side along the output axis
-                theta = theta.permute(0, 2, 1, 3).reshape(S, p.shape[1], -1)
-            else:
-                theta = theta.reshape(S * K, *p.shape[1:])
-            candidates.append(theta)
-        return candidates
-
-    @torch.no_grad()
-    def update(self, critic: StackedMLP, obs: Tensor, samples_seen: int) -> None:
-        """One Fisher EMA step on a minibatch ``obs`` [S, B, D] at the critic's current parameters.
-
-        The per-sample squared gradients of a linear layer ``z = a W + b`` are
-        ``g_i(W)^2 = (a_i^2)^T (dz_i^2)``, so ``mean_i g_i^2`` is one matmul of squares per layer;
-        ``dz_i`` (the gradient of ``V(s_i)`` at the pre-activation) comes from one backward pass,
-        since sample ``i``'s value depends on sample ``i`` alone.
-        """
-        c = self.config
-        w1, b1, w2, b2, w3, b3 = critic.layers()
-        act = ACTIVATIONS[critic.activation]
-        with torch.enable_grad():
-            z1 = torch.baddbmm(b1, obs, w1).detach().requires_grad_()
-            a1 = act(z1)
-            z2 = torch.baddbmm(b2, a1, w2)
-            a2 = act(z2)
-            values = torch.baddbmm(b3, a2, w3)  # [S, B, 1]
-            dz1, dz2 = torch.autograd.grad(values.sum(), [z1, z2])
-        B = obs.shape[1]
-        dz3 = torch.ones_like(values)
-        squares = [
-            torch.bmm(obs.square().transpose(1, 2), dz1.square()) / B, dz1.square().mean(1, keepdim=True),
-            torch.bmm(a1.detach().square().transpose(1, 2), dz2.square()) / B, dz2.square().mean(1, keepdim=True),
-            torch.bmm(a2.detach().square().transpose(1, 2), dz3) / B, dz3.mean(1, keepdim=True),
-        ]
-        mean_square_value = values.detach().square().mean(dim=(1, 2))  # [S]
-        sigma = c.target_sigma * mean_square_value if c.adaptive_sigma else torch.full_like(mean_square_value,
-                                                                                              c.target_sigma)
-        for i, (fisher, prior, g2) in enumerate(zip(self.fisher, self.prior_precision, squares, strict=True)):
-            sigma2 = sigma.square().view(-1, *([1] * (g2.dim() - 1)))
-            self.fisher[i] = (1 - c.fisher_lr) * fisher + (prior + samples_seen * g2 / sigma2)
-        self.count = (1 - c.fisher_lr) * self.count + 1.0
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"fisher": self.fisher, "count": self.count, "noise": self.noise}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        device = self.fisher[0].device
-        self.fisher = [f.to(device) for f in state["fisher"]]
-        self.noise = [z.to(device) for z in state["noise"]]
-        self.count = float(state["count"])
 
 
 # --------------------------------------------------------------------------------------
@@ -500,8 +236,14 @@ class PPOAgent:
         self.critic.to(self.device)
         if self.prior is not None:
             self.prior.to(self.device)
-        self.laplace = DiagonalLaplace(self.critic, c, torch_generators(self.seeds, "laplace")) \
-            if c.critic == "laplace" else None
+        # The critic is the core's ensemble over V (one action): K = 1 and no prior for PPO (a
+        # Dirac), K = 5 members with randomized priors for ECPPO. Its GAE targets are paired:
+        # member k bootstraps from its own values.
+        self.value_distribution = Ensemble(self.critic, self.prior, c.prior_beta)
+        self.laplace = DiagonalLaplace(
+            self.critic, torch_generators(self.seeds, "laplace"), candidates=c.ensemble_size,
+            prior_scale=c.laplace_prior_scale, fisher_lr=c.fisher_lr, target_sigma=c.target_sigma,
+            adaptive_sigma=c.adaptive_sigma) if c.critic == "laplace" else None
         self.parameters = [*self.actor.layers(), *self.critic.layers()]
         self.optimizer = Adam(self.parameters, eps=c.adam_eps)
         for p in self.parameters:
@@ -543,8 +285,9 @@ class PPOAgent:
                 values.append(torch.cat([self.critic(x)[..., 0], candidates], dim=1))  # mean critic first
                 continue
             value = self.critic(x)[..., 0]
-            if self.prior is not None:
-                prior = self.config.prior_beta * self.prior(x)[..., 0]
+            prior = self.value_distribution.prior_values(x)
+            if prior is not None:
+                prior = prior[..., 0]
                 priors.append(prior)
                 value = value + prior
             values.append(value)

@@ -16,6 +16,9 @@ AGENTS: dict[str, str] = {
     "ppo": "algorithms.ppo:ppo",
     "ecppo": "algorithms.ppo:ecppo",
     "laplace-ecppo": "algorithms.ppo:laplace_ecppo",
+    "dqn": "algorithms.dqn:dqn",
+    "double-dqn": "algorithms.dqn:double_dqn",
+    "bootdqn": "algorithms.bootdqn:bootdqn",
 }
 
 

@@ -119,6 +119,22 @@ def train(
                  f"{algo} {preset.env}")
 
 
+def check_settings(algo: str, env: str, overrides: dict[str, Any], env_kwargs: dict[str, Any],
+                   gymnax_compat: str | None = None, total_timesteps: int | None = None) -> None:
+    """Build ``algo`` on one seed of ``env`` with these settings and discard it: a bad setting or
+    task parameter is its ``ValueError`` here, before any database is touched."""
+    from envs.core import TaskVectorEnv
+    from envs.registry import task_path
+
+    preset = paper_preset(env)
+    kwargs = {**preset.env_kwargs, **env_kwargs}
+    compat = gymnax_compat or preset.gymnax_compat
+    TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
+    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
+    make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat, **kwargs),
+               [0], overrides, "cpu")
+
+
 def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[int], config_hash: str,
             settings: dict[str, Any]) -> tuple[int, list[int]]:
     candidates = [j for j in store.jobs(algo, env) if j["seeds"] == seeds and j["config_hash"] == config_hash]

@@ -71,9 +71,10 @@ def parse_agent(name: str) -> SweepAgent:
         value = float(clip)
     except ValueError:
         value = math.nan
-    if not sep or algo not in AGENTS or not value > 0:
-        raise ValueError(f"agent {name!r} is not <algo>-c<clip> or <algo> with algo one of {sorted(AGENTS)} and "
-                         f"clip > 0 (e.g. ppo-c0.2, ecppo-c0.1); the paper-ppo suite is {list(SUITES['paper-ppo'])}")
+    if not sep or algo not in CLIPPED_AGENTS or not value > 0:
+        raise ValueError(f"agent {name!r} is not <algo>-c<clip> with algo one of {sorted(CLIPPED_AGENTS)} and "
+                         f"clip > 0 (e.g. ppo-c0.2, ecppo-c0.1), nor a registered agent {sorted(AGENTS)}; "
+                         f"the paper-ppo suite is {list(SUITES['paper-ppo'])}")
     return SweepAgent(agent_name(algo, value), algo, (("clip_eps", value),))
 
 

@@ -45,8 +45,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Gymnax task id (default: %(default)s; see `ebo-bench envs`)")
     parser.add_argument("--seeds", type=parse_seeds, default=list(range(20)),
                         help="a count N (seeds 0..N-1), a list 3,5,8 or ranges 10-19 (default: 20)")
+    parser.add_argument("--set", dest="settings", action="append", metavar="KEY=VALUE", default=[],
+                        help="an agent setting, repeatable (e.g. --set ensemble_size=20 --set prior_scale=3); "
+                             "an unknown key lists the agent's settings")
+    parser.add_argument("--env-set", dest="env_settings", action="append", metavar="KEY=VALUE", default=[],
+                        help="a task parameter, repeatable (e.g. --env-set size=20 for DeepSea)")
     parser.add_argument("--clip-eps", type=float, default=None,
-                        help="PPO clip range c (ratio and value update; ECPPO clips at c*phi(U)); default 0.2")
+                        help="shorthand for --set clip_eps=C: the PPO family's clip range c (ratio and value "
+                             "update; ECPPO clips at c*phi(U)); default 0.2")
     parser.add_argument("--total-steps", type=_positive_int, default=None,
                         help="env steps per seed (default: the paper's budget for the task)")
     parser.add_argument("--gymnax", choices=("0.0.x", "1.0.1"), default=None,
@@ -67,20 +73,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ebo_bench.results import ResultsStore, ResultsStoreError
-    from ebo_bench.runner import ResumeError, train
+    from ebo_bench.runner import ResumeError, check_settings, train
+    from ebo_bench.settings import parse_assignments
     from envs.registry import task_path
 
-    overrides = {}
-    if args.clip_eps is not None:
-        overrides["clip_eps"] = args.clip_eps
-    if args.bootstrap_truncation:
-        overrides["bootstrap_truncation"] = True
     try:
+        overrides = parse_assignments(args.settings, "--set")
+        env_kwargs = parse_assignments(args.env_settings, "--env-set")
+        if args.clip_eps is not None:
+            overrides["clip_eps"] = args.clip_eps
+        if args.bootstrap_truncation:
+            overrides["bootstrap_truncation"] = True
         task_path(args.env)  # an unknown task is refused before the database is created
+        # Bad agent settings and task parameters too: the agent is built once without a database.
+        check_settings(args.algo, args.env, overrides, env_kwargs, args.gymnax, args.total_steps)
         with ResultsStore(args.db) as store:
             result = train(
                 args.algo, args.env, args.seeds, store, overrides=overrides, total_timesteps=args.total_steps,
-                gymnax_compat=args.gymnax, device=args.device, threads=args.threads,
+                env_kwargs=env_kwargs, gymnax_compat=args.gymnax, device=args.device, threads=args.threads,
                 checkpoint_every=args.checkpoint_every, resume=args.resume, progress=not args.no_progress,
             )
     except (ResultsStoreError, ResumeError, ValueError) as error:

@@ -216,8 +216,8 @@ def test_cli_train_and_resume(tmp_path, capsys):
 
 def test_cli_argument_errors(capsys, tmp_path):
     with pytest.raises(SystemExit):
-        cli.main(["train", "--algo", "dqn", "--env", "CartPole-v1"])
-    assert "invalid choice: 'dqn'" in capsys.readouterr().err
+        cli.main(["train", "--algo", "nosuchagent", "--env", "CartPole-v1"])
+    assert "invalid choice: 'nosuchagent'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         cli.main(["train", "--algo", "ppo", "--env", "CartPole-v1", "--seeds", "1,1"])
     assert "distinct" in capsys.readouterr().err

@@ -1,0 +1,452 @@
+"""The collect/learn loop every value-based agent shares, S seeds at once.
+
+One iteration is ``8192`` env steps per seed (PPO's update, so every agent's curve has the
+paper's x-axis): ``8192 / E`` vector steps of E envs per seed, each followed (every
+``train_every`` vector steps, once ``learning_starts`` transitions are stored) by one gradient
+update per seed on a minibatch of that seed's own replay. After an iteration, greedy evaluation
+episodes run on their own envs and seed stream.
+
+An agent (``algorithms/dqn.py``, ``algorithms/bootdqn.py``, ...) subclasses ``ValueAgent`` and
+writes what is its own: ``td_targets`` (how it draws target values, the EBO's ``Q' ~ p_target``
+and ``B_D``), ``loss`` and ``act``. Everything here is the shared noun: replay, networks,
+optimiser, target refresh, episodes, evaluation and checkpoints.
+
+The runner calls ``collect()`` (the iteration's acting and learning, interleaved as DQN does)
+then ``learn()`` (evaluation and the iteration's statistics).
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import dataclasses
+import io
+import math
+import pickle
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ebo_bench.deep.distributions import Ensemble
+from ebo_bench.deep.explore import epsilon_greedy, linear_epsilon
+from ebo_bench.deep.nets import StackedConvNet, StackedMLP, fan_in_init_
+from ebo_bench.deep.optim import OPTIMIZERS, clip_grad_norm_per_seed_, make_optimizer
+from ebo_bench.deep.replay import Replay
+from ebo_bench.deep.targets import COUPLINGS, SELECTIONS, TargetRule
+from ebo_bench.episodes import EpisodeStats
+from ebo_bench.seeding import ENV_SEED_STRIDE, env_seeds, stream_seed, torch_generators
+from ebo_bench.settings import coerce
+
+ITERATION_STEPS = 64 * 128  # env steps per seed per iteration: PPO's update, the paper's x-axis unit
+
+
+@dataclasses.dataclass(frozen=True)
+class ValueConfig:
+    """Settings of the shared loop; each agent file gives its defaults per task family."""
+
+    total_timesteps: int = 1_000_000  # per seed; iterations = total // 8192
+    num_envs: int = 1  # per seed
+    network: str = "auto"  # "mlp", "conv" (MinAtar torso) or "auto" (conv for image observations)
+    hidden_size: int = 64
+    ensemble_size: int = 1  # K
+    prior_scale: float = 0.0  # beta of the randomized prior functions (0: none)
+    optimizer: str = "adam"  # "adam" | "rmsprop" (centered)
+    learning_rate: float = 1e-3
+    optimizer_eps: float = 1e-8
+    max_grad_norm: float = 0.0  # per-seed global-norm clipping; 0: none
+    batch_size: int = 32  # per seed
+    replay_capacity: int = 10_000  # transitions per seed
+    learning_starts: int = 100  # transitions per seed stored before the first update
+    random_warmup: bool = False  # act uniformly at random until learning starts
+    train_every: int = 1  # vector steps per gradient update
+    target_period: int = 4  # gradient updates between target refreshes
+    target_tau: float = 1.0  # 1: hard copy; < 1: Polyak averaging at each refresh
+    gamma: float = 0.99
+    n_step: int = 1
+    loss: str = "squared"  # "squared" | "huber"
+    epsilon_start: float = 0.05
+    epsilon_end: float = 0.05
+    epsilon_decay_steps: int = 0  # env steps per seed, after learning_starts
+    target_coupling: str = "mean"  # see ebo_bench.deep.targets
+    target_selection: str = "same"
+    mask_prob: float = 1.0  # bootstrap mask: each member trains on a transition w.p. p
+    reward_noise: float = 0.0  # std of the per-member reward perturbation stored with a transition
+    thompson: bool = False  # act greedily on one member per episode (per env)
+    eval_episodes: int = 5  # greedy evaluation episodes per seed per iteration (0: none)
+    bootstrap_truncation: bool = False  # a time limit bootstraps from its final observation
+
+    def __post_init__(self) -> None:
+        positive = ("total_timesteps", "num_envs", "hidden_size", "ensemble_size", "batch_size",
+                    "replay_capacity", "train_every", "target_period", "n_step")
+        for name in positive:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        for name in ("learning_starts", "epsilon_decay_steps", "eval_episodes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+        for name in ("learning_rate", "optimizer_eps"):
+            if not _finite(getattr(self, name)) or not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be a finite number > 0, got {getattr(self, name)!r}")
+        for name in ("prior_scale", "reward_noise", "max_grad_norm"):
+            if not _finite(getattr(self, name)) or getattr(self, name) < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {getattr(self, name)!r}")
+        for name in ("gamma", "epsilon_start", "epsilon_end"):
+            if not _finite(getattr(self, name)) or not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if not _finite(self.mask_prob) or not 0 < self.mask_prob <= 1:
+            raise ValueError(f"mask_prob must be in (0, 1], got {self.mask_prob!r}")
+        if not _finite(self.target_tau) or not 0 < self.target_tau <= 1:
+            raise ValueError(f"target_tau must be in (0, 1], got {self.target_tau!r}")
+        if self.total_timesteps < ITERATION_STEPS:
+            raise ValueError(f"total_timesteps={self.total_timesteps} is less than one iteration "
+                             f"({ITERATION_STEPS} env steps per seed)")
+        if ITERATION_STEPS % self.num_envs:
+            raise ValueError(f"num_envs={self.num_envs} must divide the {ITERATION_STEPS} env steps of an iteration")
+        if self.replay_capacity < self.batch_size:
+            raise ValueError(f"replay_capacity={self.replay_capacity} is smaller than batch_size={self.batch_size}")
+        if self.replay_capacity < self.num_envs:
+            raise ValueError(f"replay_capacity={self.replay_capacity} must hold one vector step "
+                             f"(num_envs={self.num_envs})")
+        choices = {"network": ("auto", "mlp", "conv"), "optimizer": tuple(sorted(OPTIMIZERS)),
+                   "loss": ("squared", "huber"), "target_coupling": COUPLINGS, "target_selection": SELECTIONS}
+        for name, valid in choices.items():
+            if getattr(self, name) not in valid:
+                raise ValueError(f"{name}={getattr(self, name)!r} is not one of {list(valid)}")
+        if self.thompson and self.ensemble_size < 2:
+            raise ValueError("thompson=True needs ensemble_size >= 2 (one member to act on per episode)")
+
+    @property
+    def num_updates(self) -> int:  # the runner's name for iterations
+        return self.total_timesteps // ITERATION_STEPS
+
+    def replace(self, **changes: Any) -> ValueConfig:
+        """A copy with ``changes`` (converted to each field's type); an unknown name or a value of
+        the wrong type is a ``ValueError`` listing the valid ones."""
+        return dataclasses.replace(self, **coerce(self, changes))
+
+
+@contextlib.contextmanager
+def flush_denormals() -> Iterator[None]:
+    """Flush subnormal floats to zero while this agent computes, then restore torch's default.
+
+    Adam's second moments of parameters that stop getting gradients (dead ReLUs) decay into the
+    subnormal range, where the CPU's arithmetic is ~50x slower: measured here, that made the
+    optimiser step 60% of a DQN update. Values that small change nothing else."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def uniforms(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> np.ndarray:
+    """``[S, *shape]`` uniforms in [0, 1), seed ``s``'s from its own generator."""
+    return torch.stack([torch.rand(shape, generator=g) for g in generators]).numpy()
+
+
+def normals(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> np.ndarray:
+    return torch.stack([torch.randn(shape, generator=g) for g in generators]).numpy()
+
+
+class ValueAgent(abc.ABC):
+    """S seeds of a value-based agent over one task; see the module docstring.
+
+    ``make_env(n)`` builds a vector env of ``n`` envs (same-step autoreset); seed ``s`` owns envs
+    ``s_index * E .. (s_index + 1) * E - 1``.
+    """
+
+    def __init__(self, make_env: Callable[[int], Any], seeds: Sequence[int], config: ValueConfig,
+                 device: str | torch.device = "cpu"):
+        self.config = c = config
+        self.seeds = [int(s) for s in seeds]
+        self.device = torch.device(device)
+        S, E, K = len(self.seeds), c.num_envs, c.ensemble_size
+        self.num_seeds = S
+        self.make_env = make_env
+        self.env = make_env(S * E)
+        task = self.env.task
+        if c.bootstrap_truncation and getattr(task, "gymnax_compat", None) == "0.0.x":
+            raise ValueError("bootstrap_truncation needs Gymnax 1.0.1 semantics (--gymnax 1.0.1): under 0.0.x "
+                             "time limits are reported as terminated, so there is no truncation to bootstrap")
+        self.obs_shape = tuple(self.env.single_observation_space.shape)
+        self.num_actions = int(self.env.single_action_space.n)
+        self.binary_obs = bool(task.binary_observation)
+        self.steps_per_update = ITERATION_STEPS
+        self.num_updates = c.num_updates
+        self.update_index = 0  # iterations completed
+        self.gradient_updates = 0
+        self.rule = TargetRule(c.target_coupling, c.target_selection)
+
+        self.generators = {name: torch_generators(self.seeds, name)
+                           for name in ("actions", "replay", "members", "noise", "targets")}
+        init = torch_generators(self.seeds, "init")
+        self.online = Ensemble(self._network(init), self._network(init) if c.prior_scale > 0 else None,
+                               c.prior_scale)
+        self.online.net.to(self.device)
+        if self.online.prior is not None:
+            self.online.prior.to(self.device)
+        self.target = self.online.target_copy()
+        self.parameters = self.online.parameters()
+        for p in self.parameters:
+            p.grad = torch.zeros_like(p)
+        self.optimizer = make_optimizer(c.optimizer, self.parameters, c.optimizer_eps)
+
+        extras = {}
+        if K > 1 and c.mask_prob < 1:
+            extras["mask"] = ((K,), np.float32)
+        if c.reward_noise > 0:
+            extras["noise"] = ((K,), np.float32)
+        features = int(np.prod(self.obs_shape))
+        self.replay = Replay(S, E, c.replay_capacity, (features,) if self._is_mlp else self.obs_shape,
+                             np.float32, self.binary_obs, extras)
+        self.episodes = EpisodeStats(S, E)
+        obs, _ = self.env.reset(seed=env_seeds(self.seeds, E))
+        self.obs = obs
+        self.env_steps = 0  # per seed
+        # Each env's active member (Thompson sampling per episode): redrawn when its episode ends.
+        self.active = np.zeros((S, E), np.int64)
+        if c.thompson:
+            self.active = np.minimum((uniforms(self.generators["members"], (E,)) * K).astype(np.int64), K - 1)
+        self._eval_env = None
+        self._sums: dict[str, np.ndarray] = {}
+
+    # ---- networks ------------------------------------------------------------------------
+
+    @property
+    def _is_mlp(self) -> bool:
+        c = self.config
+        return c.network == "mlp" or (c.network == "auto" and len(self.obs_shape) != 3)
+
+    def _network(self, init: Sequence[torch.Generator]) -> torch.nn.Module:
+        c, S, K, A = self.config, self.num_seeds, self.config.ensemble_size, self.num_actions
+        if self._is_mlp:
+            net = StackedMLP(S, K, int(np.prod(self.obs_shape)), c.hidden_size, A, "relu")
+            net.binary_input = self.binary_obs
+            fan_in_init_(net, init)
+        else:
+            if len(self.obs_shape) != 3:
+                raise ValueError(f"network='conv' needs image observations (H, W, C), got shape {self.obs_shape}")
+            net = StackedConvNet(S, K, self.obs_shape, A, hidden=c.hidden_size)
+            net.default_init_(init)
+        return net
+
+    def _obs_tensor(self, obs: np.ndarray) -> Tensor:
+        """Env observations ``[S*E, ...]`` as the network's ``[S, E, ...]`` float input."""
+        shape = (self.num_seeds, self.config.num_envs, *((-1,) if self._is_mlp else self.obs_shape))
+        return torch.from_numpy(np.asarray(obs, dtype=np.float32)).view(shape).to(self.device)
+
+    # ---- what an agent writes ------------------------------------------------------------
+
+    @abc.abstractmethod
+    def td_targets(self, batch: dict[str, Tensor]) -> Tensor:
+        """``y`` per member ``[S, K, B]``; see ``algorithms/dqn.py``."""
+
+    @abc.abstractmethod
+    def loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, Tensor]]:
+        """The loss per seed ``[S]`` (summed over seeds for one backward pass) and statistics
+        (``q_mean`` at least)."""
+
+    def act(self, q: Tensor, epsilon: float, draws: dict[str, np.ndarray]) -> Tensor:
+        """Actions ``[S, E]`` from the online values ``q`` ``[S, K, E, A]``; ``draws`` holds this
+        step's uniforms per seed (``coin``, ``random_action``, ``tie``)."""
+        c = self.config
+        if c.thompson:
+            S, K, E, A = q.shape
+            active = torch.from_numpy(self.active).to(self.device)
+            q = q.gather(1, active.view(S, 1, E, 1).expand(S, 1, E, A))[:, 0]
+        else:
+            q = q.mean(1)
+        to = lambda x: torch.from_numpy(x).to(self.device)  # noqa: E731
+        random_actions = (to(draws["random_action"]) * self.num_actions).long().clamp_(max=self.num_actions - 1)
+        return epsilon_greedy(q, epsilon, to(draws["coin"]), random_actions, to(draws["tie"]))
+
+    def draw_uniforms(self, stream: str, shape: tuple[int, ...]) -> Tensor:
+        """``[S, *shape]`` uniforms on the device, seed ``s``'s from its own ``stream``."""
+        return torch.from_numpy(uniforms(self.generators[stream], shape)).to(self.device)
+
+    # ---- the loop --------------------------------------------------------------------------
+
+    def epsilon(self) -> float:
+        c = self.config
+        return float(linear_epsilon(self.env_steps, c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps,
+                                    delay=c.learning_starts))
+
+    def collect(self) -> dict[str, np.ndarray]:
+        """One iteration: ``8192 / E`` vector steps, learning as it goes."""
+        with flush_denormals():
+            return self._collect()
+
+    def _collect(self) -> dict[str, np.ndarray]:
+        c, S, E, K = self.config, self.num_seeds, self.config.num_envs, self.config.ensemble_size
+        T = ITERATION_STEPS // E
+        act = uniforms(self.generators["actions"], (3, T, E))  # coin, random action, tie-break
+        members = uniforms(self.generators["members"], (T, E)) if c.thompson else None
+        # Updates this iteration, known in advance: their minibatch uniforms are drawn up front.
+        updates = sum(1 for t in range(T) if self.env_steps + (t + 1) * E >= c.learning_starts
+                      and (self.replay.count + t + 1) % c.train_every == 0)
+        sample = uniforms(self.generators["replay"], (max(updates, 1), c.batch_size))
+        noise_draws = {}
+        if "mask" in self.replay.extras:
+            noise_draws["mask"] = (uniforms(self.generators["noise"], (T, E, K)) < c.mask_prob).astype(np.float32)
+        if "noise" in self.replay.extras:
+            noise_draws["noise"] = normals(self.generators["noise"], (T, E, K)).astype(np.float32)
+
+        self.episodes.start_update()
+        self._sums = {}
+        u = 0
+        for t in range(T):
+            obs = self.obs
+            warm = c.random_warmup and self.env_steps < c.learning_starts
+            epsilon = 1.0 if warm else self.epsilon()
+            draws = {"coin": act[:, 0, t], "random_action": act[:, 1, t], "tie": act[:, 2, t]}
+            with torch.no_grad():
+                q = self.online.values(self._obs_tensor(obs))
+                action = self.act(q, epsilon, draws).view(-1).cpu().numpy()
+            next_obs, reward, terminated, truncated, info = self.env.step(action)
+            done = terminated | truncated
+            successor = next_obs
+            if done.any():
+                successor = next_obs.copy()
+                successor[done] = info["final_obs"][done]
+            self.replay.add(obs.reshape(S, E, -1), action, reward, successor.reshape(S, E, -1), terminated, done,
+                            {name: draw[:, t] for name, draw in noise_draws.items()})
+            self.episodes.step(reward, done)
+            if members is not None and done.any():
+                fresh = np.minimum((members[:, t] * K).astype(np.int64), K - 1)
+                ended = done.reshape(S, E)
+                self.active[ended] = fresh[ended]
+            self.obs = next_obs
+            self.env_steps += E
+            if self.env_steps >= c.learning_starts and self.replay.count % c.train_every == 0:
+                self._learn_step(sample[:, u])
+                u += 1
+        return self.episodes.finish_update()
+
+    def _learn_step(self, sample_uniforms: np.ndarray) -> None:
+        c = self.config
+        batch = self.replay.sample(sample_uniforms, c.n_step, c.gamma, c.bootstrap_truncation, self.device)
+        loss, stats = self.loss(batch)
+        for p in self.parameters:
+            p.grad.zero_()
+        loss.sum().backward()  # seeds share no parameters: each seed gets its own gradient
+        if c.max_grad_norm > 0:
+            stats["grad_norm"] = clip_grad_norm_per_seed_(self.parameters, self.num_seeds, c.max_grad_norm)
+        self.optimizer.step(c.learning_rate)
+        self.gradient_updates += 1
+        if self.gradient_updates % c.target_period == 0:
+            self.target.copy_from(self.online, c.target_tau)
+        stats["td_loss"] = loss.detach()
+        for name, value in stats.items():
+            self._sums[name] = self._sums.get(name, 0) + value.detach()
+        self._sums["updates"] = self._sums.get("updates", 0) + 1
+
+    def learn(self) -> dict[str, np.ndarray]:
+        """The iteration's statistics (means over its gradient updates; NaN before learning
+        starts) and the greedy evaluation return."""
+        S = self.num_seeds
+        count = self._sums.pop("updates", 0)
+        metrics = {name: (value / count).cpu().numpy().astype(np.float64) for name, value in self._sums.items()}
+        for name in ("td_loss", "q_mean"):
+            metrics.setdefault(name, np.full(S, np.nan))
+        metrics["gradient_updates"] = np.full(S, self.gradient_updates, np.int64)
+        metrics["epsilon"] = np.full(S, self.epsilon())
+        if self.config.eval_episodes:
+            with flush_denormals():
+                metrics["eval_return"] = self.evaluate(self.config.eval_episodes, self.update_index)
+        self.update_index += 1
+        return metrics
+
+    # ---- evaluation ------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def evaluate(self, episodes: int, iteration: int) -> np.ndarray:
+        """The mean return per seed of ``episodes`` greedy episodes (on the mean of the members'
+        values, ties broken at random) in fresh envs seeded from ``(seed, "eval", iteration)``."""
+        S, n = self.num_seeds, episodes
+        if self._eval_env is None or self._eval_env.num_envs != S * n:
+            self._eval_env = self.make_env(S * n)
+        env = self._eval_env
+        base = [stream_seed(s, f"eval/{iteration}") % (2**62 // ENV_SEED_STRIDE) for s in self.seeds]
+        obs, _ = env.reset(seed=env_seeds(base, n))
+        tie_generator = [torch.Generator().manual_seed(stream_seed(s, f"eval-ties/{iteration}")) for s in self.seeds]
+        returns = np.zeros(S * n)
+        running = np.zeros(S * n)
+        finished = np.zeros(S * n, bool)
+        shape = (S, n, *((-1,) if self._is_mlp else self.obs_shape))
+        for _ in range(env.task.max_steps_in_episode + 1):
+            x = torch.from_numpy(np.asarray(obs, dtype=np.float32)).view(shape).to(self.device)
+            q = self.online.values(x).mean(1)  # [S, n, A]
+            ties = torch.from_numpy(uniforms(tie_generator, (n,))).to(self.device)
+            action = epsilon_greedy(q, 0.0, torch.ones_like(ties), torch.zeros_like(ties, dtype=torch.int64), ties)
+            obs, reward, terminated, truncated, _ = env.step(action.view(-1).cpu().numpy())
+            running += np.where(finished, 0.0, reward)
+            ended = (terminated | truncated) & ~finished
+            returns[ended] = running[ended]
+            finished |= ended
+            if finished.all():
+                break
+        returns[~finished] = running[~finished]  # cannot happen within the episode limit; kept honest
+        return returns.reshape(S, n).mean(1)
+
+    # ---- checkpoints -----------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "update_index": self.update_index,
+            "gradient_updates": self.gradient_updates,
+            "env_steps": self.env_steps,
+            "online": self.online.state_dict(),
+            "target": self.target.net.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "generators": {name: [g.get_state() for g in gens] for name, gens in self.generators.items()},
+            "env": pickle.dumps(self.env),
+            "obs": torch.from_numpy(np.array(self.obs)),
+            "active": torch.from_numpy(self.active.copy()),
+            "episodes": self.episodes.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.update_index = int(state["update_index"])
+        self.gradient_updates = int(state["gradient_updates"])
+        self.env_steps = int(state["env_steps"])
+        self.online.load_state_dict(state["online"])
+        self.target.net.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.load_state_dict(state["replay"])
+        for name, gens in self.generators.items():
+            for g, g_state in zip(gens, state["generators"][name], strict=True):
+                g.set_state(g_state)
+        self.env = pickle.loads(state["env"])
+        self.obs = state["obs"].numpy()
+        self.active = state["active"].numpy().copy()
+        self.episodes.load_state_dict(state["episodes"])
+
+    def save(self) -> bytes:
+        buffer = io.BytesIO()
+        torch.save(self.state_dict(), buffer)
+        return buffer.getvalue()
+
+    def restore(self, blob: bytes) -> None:
+        self.load_state_dict(torch.load(io.BytesIO(blob), map_location="cpu", weights_only=False))
+
+
+def config_for_task(defaults: dict[str, ValueConfig], task_id: str, overrides: dict[str, Any]) -> ValueConfig:
+    """The agent's defaults for ``task_id``'s family (``"minatar"`` for ``*-MinAtar``, else
+    ``"default"``) with ``overrides``."""
+    family = "minatar" if task_id.endswith("-MinAtar") and "minatar" in defaults else "default"
+    return defaults[family].replace(**overrides)
+
+
+def task_id_of(make_env: Callable[[int], Any]) -> str:
+    return make_env(1).task.gymnax_id
+
