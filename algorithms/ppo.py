@@ -27,9 +27,7 @@ K critic members, D flattened observation features, A actions.
 from __future__ import annotations
 
 import dataclasses
-import io
 import math
-import pickle
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -744,7 +742,7 @@ class PPOAgent:
             "laplace": None if self.laplace is None else self.laplace.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "generators": [g.get_state() for g in (*self.action_generators, *self.minibatch_generators)],
-            "env": pickle.dumps(self.env),
+            "env": self.env.get_state(),  # arrays and plain values: a checkpoint never holds code
             "next_obs": self.next_obs,
             "episodes": self.episodes.state_dict(),
         }
@@ -761,19 +759,20 @@ class PPOAgent:
         self.optimizer.load_state_dict(state["optimizer"])
         for g, g_state in zip((*self.action_generators, *self.minibatch_generators), state["generators"], strict=True):
             g.set_state(g_state)
-        self.env = pickle.loads(state["env"])
+        self.env.set_state(state["env"])
         self.next_obs = state["next_obs"].to(self.device)
         self.episodes.load_state_dict(state["episodes"])
 
     def save(self) -> bytes:
-        buffer = io.BytesIO()
-        torch.save(self.state_dict(), buffer)
-        return buffer.getvalue()
+        from ebo_bench import checkpoint
+
+        return checkpoint.pack(self.state_dict())
 
     def restore(self, blob: bytes) -> None:
-        # The blob is this program's own checkpoint (it holds a pickled env), hence weights_only=False.
-        # Loaded to the CPU: generator states must stay CPU tensors; load_state_dict moves the rest.
-        self.load_state_dict(torch.load(io.BytesIO(blob), map_location="cpu", weights_only=False))
+        # unpack gives CPU tensors: generator states must stay on the CPU; load_state_dict moves the rest.
+        from ebo_bench import checkpoint
+
+        self.load_state_dict(checkpoint.unpack(blob))
 
 
 def sample_categorical(probs: Tensor, uniforms: Tensor) -> Tensor:

@@ -266,6 +266,58 @@ def _seed_from(generator: np.random.Generator) -> int:
     return int(generator.integers(0, 2**63 - 1))
 
 
+def _is_seed(value: Any) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and 0 <= value < 2**64
+
+
+def check_reset_seed(seed: Any, num_envs: int) -> int | list[int] | None:
+    """``reset``'s ``seed`` as None, an int, or a list of ``num_envs`` ints, each in [0, 2**64);
+    anything else is a ``ValueError`` that says so (not a TypeError from deep inside)."""
+    if seed is None:
+        return None
+    if _is_seed(seed):
+        return int(seed)
+    if isinstance(seed, (list, tuple, np.ndarray)) and not isinstance(seed, str):
+        seeds = list(seed)
+        if len(seeds) == num_envs and all(_is_seed(s) for s in seeds):
+            return [int(s) for s in seeds]
+        bad = [s for s in seeds if not _is_seed(s)]
+        if bad:
+            raise ValueError(f"reset seed list: element {bad[0]!r} is not an integer in [0, 2**64)")
+        raise ValueError(f"reset got {len(seeds)} seeds for {num_envs} envs; give one int or one per env")
+    raise ValueError(f"reset seed must be None, an integer in [0, 2**64) or a list of {num_envs} of them, "
+                     f"got {seed!r}")
+
+
+def check_reset_options(options: Any) -> dict[str, Any]:
+    """``reset``'s ``options`` as a dict (None: empty); only ``reset_mask`` is understood."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict (e.g. {{'reset_mask': mask}}) or None, got {options!r}")
+    unknown = sorted(map(str, set(options) - {"reset_mask"}))
+    if unknown:
+        raise ValueError(f"reset options {unknown} are not understood; the only option is 'reset_mask'")
+    return options
+
+
+_BIT_GENERATORS = ("PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64")
+
+
+def _generator_from_state(state: Any) -> np.random.Generator:
+    """A numpy ``Generator`` from ``{"bit_generator": name, "state": bit_generator.state}``."""
+    name = state.get("bit_generator") if isinstance(state, dict) else None
+    if name not in _BIT_GENERATORS or not isinstance(state.get("state"), dict):
+        raise ValueError(f"np_random state must name one of {list(_BIT_GENERATORS)} and hold its state dict, "
+                         f"got {state!r:.200}")
+    bit_generator = getattr(np.random, name)()
+    try:
+        bit_generator.state = state["state"]
+    except (TypeError, ValueError, KeyError) as error:
+        raise ValueError(f"np_random state of {name} does not load: {error}") from None
+    return np.random.Generator(bit_generator)
+
+
 # --------------------------------------------------------------------------------------
 # The two Gymnasium faces.
 
@@ -376,8 +428,10 @@ class TaskVectorEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         """``seed``: an int, or a list of one int per env (env ``i`` then follows the stream of
         a single env seeded with ``seed[i]``)."""
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None else int(seed[0]))
-        mask = None if options is None else options.get("reset_mask")
+        seed = check_reset_seed(seed, self.num_envs)
+        options = check_reset_options(options)
+        super().reset(seed=seed if not isinstance(seed, list) else seed[0])
+        mask = options.get("reset_mask")
         if seed is not None or self._random is None:
             self._random = BatchRandom(seed if seed is not None else _seed_from(self.np_random), self.num_envs)
         if mask is None or self._state is None:
@@ -394,6 +448,56 @@ class TaskVectorEnv(gym.vector.VectorEnv):
         self._state = replace_rows(self._state, index, self.task.reset(self._random.subset(index)))
         self._ended[index] = False
         return self.task.observe(self._state), {}
+
+    # ---- state as data (checkpoints: arrays and plain values, never a pickled env) --------
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything that decides this env's future, as numpy arrays and plain values (copies):
+        the kernel state's fields, the per-env random keys and counters, which envs have ended,
+        and Gymnasium's ``np_random`` (used when ``reset`` gets no seed). ``set_state`` on an env
+        built with the same task and parameters continues exactly from here."""
+        kernel = None if self._state is None else {name: np.array(column) for name, column in vars(self._state).items()}
+        np_random = None
+        if self._np_random is not None:
+            bit_generator = self._np_random.bit_generator
+            np_random = {"bit_generator": type(bit_generator).__name__, "state": bit_generator.state}
+        return {"task": self.task.gymnax_id, "num_envs": self.num_envs, "kernel": kernel,
+                "random": None if self._random is None else self._random.get_state(),
+                "ended": self._ended.copy(), "np_random": np_random}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Continue from ``get_state()``'s dict; a ``ValueError`` names what does not fit this env."""
+        expected = {"task", "num_envs", "kernel", "random", "ended", "np_random"}
+        if not isinstance(state, dict) or set(state) != expected:
+            got = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"env state must be a dict with keys {sorted(expected)}, got {got}")
+        if state["task"] != self.task.gymnax_id or state["num_envs"] != self.num_envs:
+            raise ValueError(f"env state is of {state['task']!r} with {state['num_envs']!r} envs; this env is "
+                             f"{self.task.gymnax_id!r} with {self.num_envs}")
+        kernel = None if state["kernel"] is None else self._kernel_state(state["kernel"])
+        random = None if state["random"] is None else BatchRandom.from_state(state["random"], self.num_envs)
+        ended = state["ended"]
+        if not isinstance(ended, np.ndarray) or ended.dtype != np.bool_ or ended.shape != (self.num_envs,):
+            raise ValueError(f"env state 'ended' must be a bool array of shape ({self.num_envs},), got {ended!r}")
+        np_random = None if state["np_random"] is None else _generator_from_state(state["np_random"])
+        self._state, self._random, self._ended, self._np_random = kernel, random, ended.copy(), np_random
+
+    def _kernel_state(self, fields: Any) -> Any:
+        """The task's ``State`` from a dict of arrays, each checked against a fresh reset's field."""
+        reference = vars(self.task.reset(BatchRandom(0, self.num_envs)))
+        if not isinstance(fields, dict) or set(fields) != set(reference):
+            got = sorted(fields) if isinstance(fields, dict) else type(fields).__name__
+            raise ValueError(f"{self.task.gymnax_id} kernel state must have fields {sorted(reference)}, got {got}")
+        columns = {}
+        for name, like in reference.items():
+            column = fields[name]
+            if not isinstance(column, np.ndarray) or column.dtype != like.dtype or column.shape != like.shape:
+                raise ValueError(
+                    f"{self.task.gymnax_id} kernel state field {name!r} must be a {like.dtype} array of shape "
+                    f"{like.shape}, got {getattr(column, 'dtype', type(column).__name__)} "
+                    f"{getattr(column, 'shape', '')}")
+            columns[name] = column.copy()
+        return self.task.State(**columns)
 
     def step(self, actions: Any):
         if self._state is None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -44,9 +45,10 @@ def _mix_in_place(x: np.ndarray) -> np.ndarray:
 
 def env_keys(seed: int, num_envs: int) -> np.ndarray:
     """The per-env keys of a batch: key_i = mix(mix(seed) + golden * (i + 1))."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    base = mix64(np.array([int(seed) % (1 << 64)], dtype=np.uint64))
+    # No modulo: seeds 2**64 apart would share a stream.
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 1 << 64:
+        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed!r}")
+    base = mix64(np.array([int(seed)], dtype=np.uint64))
     index = np.arange(1, num_envs + 1, dtype=np.uint64)
     return mix64(base + _GOLDEN * index)
 
@@ -76,6 +78,29 @@ class BatchRandom:
     @property
     def num_envs(self) -> int:
         return len(self._keys) if self._index is None else len(self._index)
+
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The keys and counters of every env, as arrays (copies): the whole stream position."""
+        if self._index is not None:
+            raise ValueError("get_state() of a subset view; take the state of the batch it views")
+        return {"keys": self._keys.copy(), "counters": self._counters.copy()}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any], num_envs: int) -> BatchRandom:
+        """The generator ``get_state`` described, checked to cover ``num_envs`` envs."""
+        if not isinstance(state, dict) or set(state) != {"keys", "counters"}:
+            got = sorted(state) if isinstance(state, dict) else type(state).__name__
+            raise ValueError(f"random state must be a dict with 'keys' and 'counters', got {got}")
+        arrays = {}
+        for name in ("keys", "counters"):
+            array = state[name]
+            if not isinstance(array, np.ndarray) or array.dtype != np.uint64 or array.shape != (num_envs,):
+                raise ValueError(f"random state {name!r} must be a uint64 array of shape ({num_envs},), got "
+                                 f"{getattr(array, 'dtype', type(array).__name__)} {getattr(array, 'shape', '')}")
+            arrays[name] = array.copy()
+        random = cls.__new__(cls)
+        random._keys, random._counters, random._index = arrays["keys"], arrays["counters"], None
+        return random
 
     def subset(self, index: np.ndarray) -> BatchRandom:
         """A view on the envs ``index`` that shares (and advances) their counters."""
