@@ -14,7 +14,16 @@ Tables
     of episodes finished in the update, losses, and ECPPO's mean ``U_t``, mean clip range and
     fraction clipped. Metrics without a column go to ``extra`` (JSON).
 ``checkpoints``
-    The latest checkpoint of each unfinished job (deleted when the job finishes).
+    The latest checkpoint of each unfinished job (deleted when the job finishes or diverges), in
+    the format of ``ebo_bench.checkpoint``: arrays and plain values, never code.
+
+A job ends ``finished``, ``interrupted`` (Ctrl-C, SIGTERM: resumable), ``failed`` (an error:
+resumable) or ``diverged`` (a non-finite loss or metric at update ``diverged_update``, named in
+``diverged_reason``; not resumable, since it would diverge again, and never ranked).
+
+Backing up: the database is in WAL mode, so recent commits may live in ``<db>-wal`` beside it
+until SQLite checkpoints them. Copy the database when no training writes to it, with its
+``-wal`` file if there is one, or use ``sqlite3 <db> ".backup copy.db"``, which is safe at any time.
 
 The file carries SQLite's ``application_id`` (``EBOB``) and ``user_version`` (the schema
 version), so another program's database, or a file that is not SQLite, is refused with a
@@ -36,7 +45,9 @@ import numpy as np
 
 DEFAULT_PATH = Path("results") / "ebo_bench.db"
 APPLICATION_ID = 0x45424F42  # "EBOB"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: jobs.diverged_update, jobs.diverged_reason and the status diverged
+BUSY_TIMEOUT_S = 600.0  # a writer waits this long for another's lock (a sweep's workers queue on it)
+JOB_STATUSES = ("running", "interrupted", "failed", "finished", "diverged")
 
 # Curve columns, in order; any other per-seed metric goes to the JSON column `extra`.
 CURVE_COLUMNS: tuple[str, ...] = (
@@ -56,12 +67,14 @@ CREATE TABLE jobs (
     settings TEXT NOT NULL,         -- JSON: device, torch_threads, checkpoint_every
     num_updates INTEGER NOT NULL,
     updates_done INTEGER NOT NULL DEFAULT 0,
-    status TEXT NOT NULL,           -- running | interrupted | failed | finished
+    status TEXT NOT NULL,           -- running | interrupted | failed | finished | diverged
     package_version TEXT,
     git_revision TEXT,
     torch_version TEXT,
     started_at REAL NOT NULL,       -- unix time
-    ended_at REAL
+    ended_at REAL,
+    diverged_update INTEGER,        -- 0-based update whose loss or metric was not finite
+    diverged_reason TEXT            -- which metric of which seed
 );
 CREATE TABLE runs (
     run_id INTEGER PRIMARY KEY,
@@ -118,40 +131,102 @@ class ResultsStoreError(Exception):
 class ResultsStore:
     """An ebo-bench results database at ``path`` (created, with its folder, if missing)."""
 
-    def __init__(self, path: str | Path = DEFAULT_PATH):
+    def __init__(self, path: str | Path = DEFAULT_PATH, readonly: bool = False):
+        """``readonly``: open an existing database for reading only (the leaderboard): nothing is
+        created, migrated or written, and a read-only file or folder is fine."""
         self.path = Path(path)
+        self.readonly = readonly
         if self.path.is_dir():
             raise ResultsStoreError(f"--db {self.path} is a directory; give a database file path")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if readonly:
+            self._open_readonly()
+            return
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:  # a parent is a file, or the folder cannot be made
+            raise ResultsStoreError(f"cannot create the folder of results database {self.path}: "
+                                    f"{error.strerror or error}") from None
         with self._sql("open"):
-            self.conn = sqlite3.connect(self.path, timeout=30.0)
-            self.conn.row_factory = sqlite3.Row
-            application_id = self.conn.execute("PRAGMA application_id").fetchone()[0]
-            version = self.conn.execute("PRAGMA user_version").fetchone()[0]
-            tables = [r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
-        if application_id == 0 and not tables:
-            with self._sql("create"):
-                self.conn.executescript(SCHEMA)
-                self.conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-                self.conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
-                self.conn.commit()
-        elif application_id != APPLICATION_ID:
+            self.conn = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+        try:
+            self._create_or_check()
+        except BaseException:
             self.conn.close()
+            raise
+        self.conn.isolation_level = ""  # back to implicit transactions: `with self.conn` commits
+        with self._sql("configure"):
+            self.conn.execute("PRAGMA journal_mode = WAL")
+            self.conn.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable at checkpoints, fast commits
+            self.conn.execute("PRAGMA foreign_keys = ON")
+
+    def _create_or_check(self) -> None:
+        """Create the schema of a new (empty) file, migrate an older one, or refuse a foreign one,
+        all in one immediate transaction: of many processes that open a new file at the same
+        moment, exactly one creates the schema and the others see it whole."""
+        with self._sql("open"):
+            self.conn.execute("BEGIN IMMEDIATE")
+        try:
+            with self._sql("open"):
+                application_id, version, tables = self._header()
+            if application_id == 0 and not tables:
+                with self._sql("create"):
+                    for statement in SCHEMA.split(";"):
+                        if statement.strip():
+                            self.conn.execute(statement)
+                    self.conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                    self.conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            else:
+                self._check_header(application_id, version, tables)
+                if version < SCHEMA_VERSION:
+                    with self._sql("upgrade"):
+                        _migrate(self.conn, version)
+            with self._sql("create"):
+                self.conn.execute("COMMIT")
+        except BaseException:
+            with contextlib.suppress(sqlite3.Error):
+                self.conn.execute("ROLLBACK")
+            raise
+
+    def _open_readonly(self) -> None:
+        if not self.path.is_file():
+            raise ResultsStoreError(f"no results database at {self.path}")
+        uri = self.path.resolve().as_uri()
+        with self._sql("open"):
+            try:
+                self.conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_S)
+                header = self._header()
+            except sqlite3.OperationalError:
+                # A WAL database in a read-only folder cannot get its -shm file: read the file as is.
+                self.conn.close()
+                self.conn = sqlite3.connect(f"{uri}?immutable=1", uri=True, timeout=BUSY_TIMEOUT_S)
+                header = self._header()
+        self.conn.row_factory = sqlite3.Row
+        application_id, version, tables = header
+        if application_id == 0 and not tables:
+            self.conn.close()
+            raise ResultsStoreError(f"{self.path} is empty, not an ebo-bench results database (nothing was written "
+                                    "to it); give --db a database that a training or sweep wrote")
+        self._check_header(application_id, version, tables)
+
+    def _header(self) -> tuple[int, int, list[str]]:
+        self.conn.row_factory = sqlite3.Row
+        application_id = self.conn.execute("PRAGMA application_id").fetchone()[0]
+        version = self.conn.execute("PRAGMA user_version").fetchone()[0]
+        tables = [r[0] for r in self.conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        return application_id, version, tables
+
+    def _check_header(self, application_id: int, version: int, tables: list[str]) -> None:
+        if application_id != APPLICATION_ID:
             raise ResultsStoreError(
                 f"{self.path} is an SQLite database of another program (application_id "
                 f"{application_id:#x}, tables {tables[:6]}), not an ebo-bench results database; "
                 "give --db a new file or an ebo-bench database"
             )
-        elif version > SCHEMA_VERSION:
-            self.conn.close()
+        if version > SCHEMA_VERSION:
             raise ResultsStoreError(
                 f"{self.path} has results schema version {version}, newer than this ebo-bench's "
                 f"{SCHEMA_VERSION}; upgrade ebo-bench to read it"
             )
-        with self._sql("configure"):
-            self.conn.execute("PRAGMA journal_mode = WAL")
-            self.conn.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable at checkpoints, fast commits
-            self.conn.execute("PRAGMA foreign_keys = ON")
 
     @contextlib.contextmanager
     def _sql(self, doing: str) -> Iterator[None]:
@@ -228,15 +303,21 @@ class ResultsStore:
                 (job_id, updates_done, time.time(), sqlite3.Binary(state)),
             )
 
-    def finish_job(self, job_id: int, status: str) -> None:
-        """Mark a job and its runs ``status``; a finished job's checkpoint is dropped."""
-        if status not in ("interrupted", "failed", "finished"):
-            raise ValueError(f"status {status!r} is not one of ['failed', 'finished', 'interrupted']")
+    def finish_job(self, job_id: int, status: str, diverged_update: int | None = None,
+                   diverged_reason: str | None = None) -> None:
+        """Mark a job and its runs ``status``; a finished or diverged job's checkpoint is dropped
+        (a diverged job also records the update and the reason)."""
+        ends = ("interrupted", "failed", "finished", "diverged")
+        if status not in ends:
+            raise ValueError(f"status {status!r} is not one of {sorted(ends)}")
+        if (status == "diverged") != (diverged_update is not None):
+            raise ValueError("a diverged job needs its diverged_update, and only a diverged job has one")
         now = time.time()
         with self._sql("write to"), self.conn:
-            self.conn.execute("UPDATE jobs SET status = ?, ended_at = ? WHERE job_id = ?", (status, now, job_id))
+            self.conn.execute("UPDATE jobs SET status = ?, ended_at = ?, diverged_update = ?, diverged_reason = ? "
+                              "WHERE job_id = ?", (status, now, diverged_update, diverged_reason, job_id))
             self.conn.execute("UPDATE runs SET status = ?, ended_at = ? WHERE job_id = ?", (status, now, job_id))
-            if status == "finished":
+            if status in ("finished", "diverged"):
                 self.conn.execute("DELETE FROM checkpoints WHERE job_id = ?", (job_id,))
 
     def reopen_job(self, job_id: int, updates_done: int) -> None:
@@ -302,6 +383,36 @@ class ResultsStore:
             row = self.conn.execute("SELECT updates_done, state FROM checkpoints WHERE job_id = ?",
                                     (job_id,)).fetchone()
         return None if row is None else (int(row[0]), bytes(row[1]))
+
+
+def _migrate(conn: sqlite3.Connection, version: int) -> None:
+    """Bring a schema of ``version`` to ``SCHEMA_VERSION`` inside the caller's transaction."""
+    if version < 2:
+        conn.execute("ALTER TABLE jobs ADD COLUMN diverged_update INTEGER")
+        conn.execute("ALTER TABLE jobs ADD COLUMN diverged_reason TEXT")
+    conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+
+def discard_if_unused(path: str | Path, existed_before: bool) -> None:
+    """Remove the database at ``path`` (with its -wal and -shm files) if this command created it
+    and it holds no job: a command that failed before training leaves no file behind."""
+    path = Path(path)
+    if existed_before or not path.is_file():
+        return
+    try:
+        conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            jobs = conn.execute("SELECT COUNT(*) FROM jobs").fetchone()[0]
+        except sqlite3.OperationalError:  # no jobs table: nothing of ours
+            jobs = 0
+        finally:
+            conn.close()
+    except sqlite3.Error:
+        return
+    if jobs == 0:
+        for suffix in ("", "-wal", "-shm"):
+            with contextlib.suppress(OSError):
+                Path(f"{path}{suffix}").unlink()
 
 
 def _job_dict(row: sqlite3.Row) -> dict[str, Any]:

@@ -3,9 +3,14 @@
 ``train`` builds the agent over a natively batched vector env, runs ``collect(); learn()`` per
 update, writes one curve row per seed per update, checkpoints every ``checkpoint_every`` updates,
 and shows a progress bar (env-steps/s over all seeds, mean return). Ctrl-C finishes the update in
-progress, checkpoints it and stops (a second Ctrl-C stops at once, keeping every recorded
-update); ``resume=True`` continues the latest unfinished job of the same configuration from
+progress, checkpoints it and stops (a second Ctrl-C, or a SIGTERM as ``timeout`` and cluster
+schedulers send, stops at once, keeping every recorded update and the last checkpoint);
+``resume=True`` continues the latest unfinished job of the same configuration from
 its last checkpoint and records the same curve an uninterrupted run would have.
+
+An update whose loss-like metrics or paper metric are not finite (or an agent that raises
+``DivergedError``) ends the job ``diverged``, with the update recorded; that update's values are
+not written, so no NaN enters a curve.
 """
 
 from __future__ import annotations
@@ -36,13 +41,15 @@ class TrainResult:
     job_id: int
     run_ids: list[int]
     seeds: list[int]
-    status: str  # finished | interrupted
+    status: str  # finished | interrupted | diverged
     updates_done: int
     num_updates: int
     wall_time_s: float  # this invocation's training time
     env_steps: int  # this invocation's env steps, all seeds together
     final_metric: np.ndarray  # per seed: the paper's metric at the last recorded update
     mean_metric: np.ndarray  # per seed: its mean over every recorded update (area under the curve)
+    diverged_update: int | None = None  # 0-based update that diverged (status diverged)
+    diverged_reason: str | None = None
 
     @property
     def env_steps_per_second(self) -> float:
@@ -50,7 +57,37 @@ class TrainResult:
 
 
 class ResumeError(Exception):
-    """``resume=True`` found nothing to continue, or a job that does not match."""
+    """``resume=True`` found nothing to continue, a job that does not match, or a checkpoint
+    that cannot be read (nothing was run)."""
+
+
+class DivergedError(Exception):
+    """Training of ``seed`` (an int, or a list of the seeds concerned) diverged at update
+    ``update`` (0-based): ``what`` says which value stopped being finite. Agents may raise it
+    from ``collect``/``learn`` (e.g. for a non-finite parameter); the runner raises it for a
+    non-finite loss-like metric or paper metric. The job ends ``diverged``."""
+
+    def __init__(self, seed: int | Sequence[int], update: int, what: str):
+        self.seed, self.update, self.what = seed, int(update), what
+        seeds = seed if isinstance(seed, int) else ", ".join(map(str, seed))
+        super().__init__(f"seed {seeds} diverged at update {self.update}: {what}")
+
+
+def diverged_metrics(metrics: dict[str, Any], seeds: Sequence[int]) -> list[tuple[str, int, float]]:
+    """``(metric, seed, value)`` for each seed with a non-finite value of a loss-like metric (a
+    name with ``loss`` in it, ``grad_norm``) or of ``paper_metric``. Other metrics may be NaN by
+    meaning (``episode_return_mean`` of an update in which no episode ended)."""
+    out = []
+    for name, value in metrics.items():
+        if not ("loss" in name or name in ("paper_metric", "grad_norm")):
+            continue
+        per_seed = np.asarray(value).reshape(len(seeds), -1)
+        if not np.issubdtype(per_seed.dtype, np.floating):
+            continue
+        for i in np.flatnonzero(~np.isfinite(per_seed).all(1)):
+            row = per_seed[i]
+            out.append((name, int(seeds[i]), float(row[~np.isfinite(row)][0])))
+    return out
 
 
 def train(
@@ -132,6 +169,11 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
             f"Jobs of {algo} on {env}: {others or 'none'}. Run without --resume to start a new job."
         )
     job = unfinished[-1]
+    if job["status"] == "diverged":
+        raise ResumeError(
+            f"job {job['job_id']} of {algo} on {env} with seeds {_seed_text(seeds)} diverged at update "
+            f"{job.get('diverged_update')} ({job.get('diverged_reason')}); resuming would diverge again. "
+            "Change its settings (e.g. a smaller learning rate) and run without --resume.")
     recorded = {k: job["settings"].get(k) for k in ("device", "torch_threads")}
     wanted = {k: settings[k] for k in ("device", "torch_threads")}
     if recorded != wanted:
@@ -144,7 +186,17 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
     updates_done = 0
     if saved is not None:
         updates_done, blob = saved
-        agent.restore(blob)
+        from ebo_bench.checkpoint import CheckpointError
+
+        try:
+            agent.restore(blob)
+        except (CheckpointError, KeyError, ValueError, TypeError, RuntimeError, IndexError) as error:
+            what = str(error) if isinstance(error, CheckpointError) else \
+                f"it does not fit this agent ({type(error).__name__}: {error})"
+            raise ResumeError(
+                f"job {job['job_id']} of {algo} on {env} in {store.path}: its checkpoint after {updates_done} "
+                f"updates cannot be restored: {what}. Nothing was run. Start the job over by running the same "
+                "command without --resume (a new job; the unreadable one stays as it is).") from None
     store.reopen_job(job["job_id"], updates_done)
     return job["job_id"], store.run_ids(job["job_id"])
 
@@ -161,12 +213,16 @@ def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], se
                unit_scale=True, desc=label, disable=not progress, dynamic_ncols=True, smoothing=0.1)
     start = time.perf_counter()
     status = "interrupted"
+    diverged: DivergedError | None = None
     try:
         with stop.installed():
             while agent.update_index < agent.num_updates:
                 update = agent.update_index
                 metrics = agent.collect()
                 metrics.update(agent.learn())
+                bad = diverged_metrics(metrics, seeds)
+                if bad:
+                    raise DivergedError(sorted({seed for _, seed, _ in bad}), update, _divergence_text(bad))
                 metrics["env_steps"] = np.full(S, (update + 1) * agent.steps_per_update, np.int64)
                 metrics["elapsed_s"] = np.full(S, time.perf_counter() - start)
                 store.record_update(job_id, run_ids, update, metrics)
@@ -179,16 +235,21 @@ def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], se
                     store.save_checkpoint(job_id, done, agent.save())
                 if stop.requested:
                     break
-            else:
-                status = "finished"
-    except KeyboardInterrupt:
-        status = "interrupted"  # a second Ctrl-C: the update in flight is dropped, the rest is kept
+        # A stop asked for during the last update still completed every update.
+        status = "finished" if agent.update_index >= agent.num_updates else "interrupted"
+    except DivergedError as error:
+        status, diverged = "diverged", error
+    except (KeyboardInterrupt, _Terminated):
+        status = "interrupted"  # a second Ctrl-C or a SIGTERM: the update in flight is dropped, the rest is kept
     except BaseException:
         status = "failed"
         raise
     finally:
         bar.close()
-        store.finish_job(job_id, status)
+        if diverged is not None:
+            store.finish_job(job_id, status, diverged.update, str(diverged))
+        else:
+            store.finish_job(job_id, status)
     wall = time.perf_counter() - start
     curves = [store.curve(run_id) for run_id in run_ids]
     metric = np.array([[row["paper_metric"] for row in curve] for curve in curves], dtype=np.float64)
@@ -198,12 +259,32 @@ def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], se
         num_updates=agent.num_updates, wall_time_s=wall, env_steps=(done - first) * steps_per_update,
         final_metric=metric[:, -1] if done else np.full(S, np.nan),
         mean_metric=metric.mean(1) if done else np.full(S, np.nan),
+        diverged_update=None if diverged is None else diverged.update,
+        diverged_reason=None if diverged is None else str(diverged),
     )
+
+
+def _divergence_text(bad: list[tuple[str, int, float]]) -> str:
+    """``policy_loss is nan (seeds 0, 1); grad_norm is inf (seed 1)``."""
+    by_metric: dict[str, list[tuple[int, float]]] = {}
+    for name, seed, value in bad:
+        by_metric.setdefault(name, []).append((seed, value))
+    parts = []
+    for name, found in by_metric.items():
+        seeds = ", ".join(str(seed) for seed, _ in found)
+        parts.append(f"{name} is {found[0][1]} (seed{'s' if len(found) > 1 else ''} {seeds})")
+    return "; ".join(parts)
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived: stop now (the job ends ``interrupted``, resumable from its checkpoint)."""
 
 
 class _StopRequest:
     """The first SIGINT asks the loop to stop after the current update; the second raises
-    ``KeyboardInterrupt`` as usual. Outside the main thread signals cannot be caught, and
+    ``KeyboardInterrupt`` as usual. SIGTERM (``timeout``, cluster schedulers, a sweep stopping
+    its workers) stops at once, so the job is marked ``interrupted`` within the grace period
+    instead of being left ``running``. Outside the main thread signals cannot be caught, and
     Ctrl-C is a plain ``KeyboardInterrupt``."""
 
     def __init__(self) -> None:
@@ -214,6 +295,10 @@ class _StopRequest:
         signal.signal(signal.SIGINT, self._previous)
         print("\nstopping after this update (Ctrl-C again to stop now)", flush=True)
 
+    def _terminate(self, signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, self._previous_term)
+        raise _Terminated()
+
     def installed(self) -> Any:
         import contextlib
 
@@ -223,11 +308,14 @@ class _StopRequest:
                 yield
                 return
             self._previous = signal.getsignal(signal.SIGINT)
+            self._previous_term = signal.getsignal(signal.SIGTERM)
             signal.signal(signal.SIGINT, self._handle)
+            signal.signal(signal.SIGTERM, self._terminate)
             try:
                 yield
             finally:
                 signal.signal(signal.SIGINT, self._previous)
+                signal.signal(signal.SIGTERM, self._previous_term)
 
         return scope()
 

@@ -91,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
           f"{result.wall_time_s:.1f} s, {result.env_steps_per_second:,.0f} env-steps/s, db {args.db}")
     print(f"paper metric over seeds: final {_mean_sem(result.final_metric)}, "
           f"mean over training {_mean_sem(result.mean_metric)}")
+    if result.status == "diverged":
+        print(f"ebo-bench train: job {result.job_id} diverged, recorded as diverged (not resumable, never ranked): "
+              f"{result.diverged_reason}", file=sys.stderr)
+        return 1
     if result.status == "interrupted":
         print("continue with the same command and --resume")
         return 130

@@ -163,6 +163,7 @@ def test_resume_after_a_crash_records_the_uninterrupted_curve(tmp_path):
 
 
 def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path):
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN in a background job or under nohup
     with ResultsStore(tmp_path / "straight.db") as store:
         straight = small_train(store, algo="ppo", updates=4, checkpoint_every=10)
         expected = curves_of(store, straight.job_id)
@@ -179,7 +180,7 @@ def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path):
         assert curves_of(store, stopped.job_id) == [curve[:2] for curve in expected]
         resumed = small_train(store, algo="ppo", updates=4, checkpoint_every=10, resume=True)
         assert resumed.status == "finished" and curves_of(store, resumed.job_id) == expected
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # the handler found before the run is restored
 
 
 def test_resume_errors(tmp_path):
