@@ -6,7 +6,13 @@ with the same configuration, resumes the interrupted ones from their checkpoint,
 on a local process pool (default) or as Ray tasks, reports each failure without stopping the
 others, and prints ``cells done/total`` with an estimate of the time left.
 
-Local pool: one spawned process per worker, one torch thread each; every worker opens the
+Local pool: one spawned process per worker, one torch thread each, in its own process group and
+set to die with the sweep (a parent killed by any signal, SIGKILL included, takes its workers
+with it: on Linux through ``PR_SET_PDEATHSIG``, elsewhere through a watchdog thread; a worker
+that is training stops as ``interrupted`` and resumes on the next run). A cell is handed to a
+worker only when the worker is free, so nothing waits in the pool's queue: Ctrl-C (SIGINT to
+the sweep) dispatches nothing more, and the sweep passes one SIGINT to each worker, whose cell
+checkpoints after its current update; a second Ctrl-C stops them at once. Every worker opens the
 database itself (SQLite WAL lets one writer commit while the others read; a busy timeout lets
 writers queue). Ray: each cell trains into a scratch database on its node and returns its rows;
 the driver, the only writer, copies them into the database (a cell that was interrupted locally
@@ -169,10 +175,13 @@ def matching_jobs(store: Any, cell: Cell, threads: int = 1, device: str = "cpu")
 
 
 def cell_state(store: Any, cell: Cell, threads: int = 1, device: str = "cpu") -> str:
-    """``finished`` (skip it), ``partial`` (resume it) or ``new``."""
+    """``finished`` (skip it), ``diverged`` (skip it: rerun, it would diverge again),
+    ``partial`` (resume it) or ``new``."""
     jobs = matching_jobs(store, cell, threads, device)
     if any(j["status"] == "finished" for j in jobs):
         return "finished"
+    if any(j["status"] == "diverged" for j in jobs):
+        return "diverged"
     return "partial" if jobs else "new"
 
 
@@ -227,7 +236,7 @@ def open_store(path: str | Path) -> Any:
 @dataclasses.dataclass
 class CellOutcome:
     index: int
-    status: str  # finished | interrupted | failed | skipped
+    status: str  # finished | interrupted | failed | diverged | skipped
     wall_time_s: float = 0.0
     job_id: int | None = None
     error: str | None = None
@@ -248,18 +257,69 @@ def _train_cell(cell: Cell, store: Any, resume: bool, threads: int, device: str,
     return train(cell.agent.algo, cell.env, list(cell.seeds), store, **kwargs)
 
 
-def _ignore_sigint() -> None:
+def die_with_parent(parent_pid: int) -> None:
+    """Make this process get SIGTERM when ``parent_pid`` (its parent) ends, however it ends.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGTERM)``. Everywhere, a daemon thread also polls the parent
+    and sends the same SIGTERM (a training worker then stops as ``interrupted``), and ends the
+    process if it is still alive a minute later. A parent that died before this ran is caught
+    by the first check."""
+    import signal
+    import threading
+
+    armed = False
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        try:
+            armed = ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            pass
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        if not armed:  # one SIGTERM only: a second would cut short the first one's clean stop
+            os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)
+        os._exit(1)
+
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _manager_init(parent_pid: int) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(parent_pid)
 
 
-def _worker_init(threads: int) -> None:
+_SWEEP_PID: int | None = None  # in a worker: the sweep that started it
+
+
+def _exit_if_orphaned() -> None:
+    """In a worker whose sweep has gone: leave now. Its cell's rows are written; the pool's queues
+    would never answer (the worker holds both ends of their pipes, so it sees no end of file)."""
+    if _SWEEP_PID is not None and os.getppid() != _SWEEP_PID:
+        os._exit(0)
+
+
+def _worker_init(threads: int, parent_pid: int) -> None:
     import signal
 
     import torch
 
+    global _SWEEP_PID
+    _SWEEP_PID = parent_pid
+
+    # Its own process group: a terminal's Ctrl-C reaches the sweep only, which passes exactly one
+    # SIGINT on to each worker (two would mean "stop now").
+    os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # idle workers ignore Ctrl-C; a training one stops cleanly
+    die_with_parent(parent_pid)
     torch.set_num_threads(threads)
 
 
@@ -275,10 +335,13 @@ def run_local_cell(index: int, cell: Cell, db: str, resume: bool, threads: int, 
                     progress_queue.put((index, update + 1))
             result = _train_cell(cell, store, resume, threads, device, on_update)
             record_cell(store, result.job_id, cell, "local", hardware())
-        return CellOutcome(index, result.status, time.perf_counter() - start, result.job_id)
+        return CellOutcome(index, result.status, time.perf_counter() - start, result.job_id,
+                           error=result.diverged_reason)
     except BaseException as error:  # noqa: BLE001 - reported by the driver, the other cells go on
         return CellOutcome(index, "failed", time.perf_counter() - start,
                            error=f"{type(error).__name__}: {error}\n{traceback.format_exc(limit=4)}")
+    finally:
+        _exit_if_orphaned()
 
 
 def run_detached_cell(index: int, cell: Cell, prior: dict[str, Any] | None, threads: int, device: str) -> CellOutcome:
@@ -367,6 +430,7 @@ class SweepReport:
     failed: list[tuple[str, str]]  # (cell label, error)
     wall_time_s: float
     outcomes: list[CellOutcome]
+    diverged: list[tuple[str, str]] = dataclasses.field(default_factory=list)  # (cell label, where and why)
 
 
 def _duration(seconds: float) -> str:
@@ -435,8 +499,8 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
         with store.conn:
             store.conn.execute(SWEEP_TABLE)
         states = [cell_state(store, cell, threads, device) for cell in cells]
-    outcomes = [CellOutcome(i, "skipped") for i, s in enumerate(states) if s == "finished"]
-    pending = [i for i, s in enumerate(states) if s != "finished"]
+    outcomes = [CellOutcome(i, "skipped") for i, s in enumerate(states) if s in ("finished", "diverged")]
+    pending = [i for i, s in enumerate(states) if s not in ("finished", "diverged")]
     progress = _Progress(cells, pending, len(outcomes), out, progress_every_s)
     if out is not None:
         print(f"sweep: {len(cells)} cells, {len(outcomes)} already finished in {db}, "
@@ -451,13 +515,18 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
             outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
     outcomes.sort(key=lambda o: o.index)
     failed = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "failed"]
+    diverged = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "diverged"]
+    diverged += [(cells[i].label, "diverged in an earlier run, skipped") for i, s in enumerate(states)
+                 if s == "diverged"]
     report = SweepReport(len(cells), sum(o.status == "skipped" for o in outcomes),
                          sum(o.status == "finished" for o in outcomes),
                          sum(o.status == "interrupted" for o in outcomes), failed, time.perf_counter() - start,
-                         outcomes)
+                         outcomes, diverged)
     if out is not None:
         for label, error in failed:
             print(f"sweep: FAILED {label}: {error.splitlines()[0] if error else ''}", file=out, flush=True)
+        for label, why in diverged:
+            print(f"sweep: DIVERGED {label} (recorded, never ranked): {why}", file=out, flush=True)
     return report
 
 
@@ -465,60 +534,97 @@ def _run_local(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, 
                threads: int, device: str, progress: _Progress) -> list[CellOutcome]:
     import concurrent.futures as futures
     import multiprocessing
-    import queue as queue_module
     from multiprocessing.managers import SyncManager
 
     context = multiprocessing.get_context("spawn")
     manager = SyncManager(ctx=context)
-    manager.start(_ignore_sigint)  # the progress queue outlives a Ctrl-C
+    manager.start(_manager_init, (os.getpid(),))  # the progress queue outlives a Ctrl-C
     updates = manager.Queue()
     outcomes: list[CellOutcome] = []
-    remaining = list(pending)
+    queued = list(pending)
     try:
-        while remaining:  # a worker that dies breaks the pool: the cells it held fail, the rest go on
-            with futures.ProcessPoolExecutor(min(workers, len(remaining)), mp_context=context,
-                                             initializer=_worker_init, initargs=(threads,)) as pool:
-                running = {pool.submit(run_local_cell, i, cells[i], db, resume[i], threads, device, updates): i
-                           for i in remaining}
-                remaining = []
+        while queued:  # a worker that dies breaks the pool: the cell it held fails, the rest go on
+            with futures.ProcessPoolExecutor(min(workers, len(queued)), mp_context=context, initializer=_worker_init,
+                                             initargs=(threads, os.getpid())) as pool:
+                running: dict[Any, int] = {}
                 try:
-                    while running:
+                    while queued or running:
+                        # Only as many cells as workers are submitted, so none waits in the pool's own
+                        # queue, where a Ctrl-C could no longer take it back.
+                        while queued and len(running) < workers:
+                            i = queued.pop(0)
+                            running[pool.submit(run_local_cell, i, cells[i], db, resume[i], threads, device,
+                                                updates)] = i
                         done, _ = futures.wait(running, timeout=1.0, return_when=futures.FIRST_COMPLETED)
-                        _drain(updates, progress, queue_module)
+                        _drain(updates, progress)
+                        broken = False
                         for future in done:
                             index = running.pop(future)
                             try:
                                 outcome = future.result()
                             except futures.process.BrokenProcessPool as error:
                                 outcome = CellOutcome(index, "failed", error=f"worker process died: {error}")
-                                remaining = [i for i in running.values() if i != index]
-                                for other in running:
-                                    other.cancel()
-                                running = {}
-                            outcomes.append(outcome)
-                            progress.cell_done(outcome)
-                            if outcome.status == "failed" and progress.out is not None:
-                                print(f"sweep: {cells[index].label} failed: {outcome.error.splitlines()[0]}",
-                                      file=progress.out, flush=True)
+                                queued = [i for i in running.values() if i != index] + queued
+                                running, broken = {}, True
+                            _report(outcome, outcomes, progress, cells)
+                            if broken:
+                                break
+                        if broken:
+                            break
                 except KeyboardInterrupt:
-                    for future in running:
-                        future.cancel()
-                    if progress.out is not None:
-                        print("\nsweep: stopping; cells in progress checkpoint after their current update. "
-                              "Run the same command again to resume.", file=progress.out, flush=True)
-                    for future, index in running.items():
-                        if not future.cancelled():
-                            try:
-                                outcomes.append(future.result())
-                            except Exception as error:  # noqa: BLE001
-                                outcomes.append(CellOutcome(index, "interrupted", error=str(error)))
+                    outcomes += _stop_workers(pool, running, progress)
                     raise
     finally:
         manager.shutdown()
     return outcomes
 
 
-def _drain(updates: Any, progress: _Progress, queue_module: Any) -> None:
+def _report(outcome: CellOutcome, outcomes: list[CellOutcome], progress: _Progress, cells: Sequence[Cell]) -> None:
+    outcomes.append(outcome)
+    progress.cell_done(outcome)
+    if outcome.status == "failed" and progress.out is not None:
+        print(f"sweep: {cells[outcome.index].label} failed: {outcome.error.splitlines()[0]}",
+              file=progress.out, flush=True)
+
+
+def _signal_workers(pool: Any, signum: int) -> None:
+    # The workers are in their own process group: the terminal's signals do not reach them.
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            os.kill(process.pid, signum)
+        except ProcessLookupError:
+            pass
+
+
+def _stop_workers(pool: Any, running: dict[Any, int], progress: _Progress) -> list[CellOutcome]:
+    """Ctrl-C: dispatch nothing more, ask each training worker to checkpoint after its current
+    update (one SIGINT), and wait for them; a second Ctrl-C stops them at once (SIGTERM)."""
+    import concurrent.futures as futures
+    import signal
+
+    if progress.out is not None:
+        print("\nsweep: stopping; no new cell starts, cells in progress checkpoint after their current update "
+              "(Ctrl-C again to stop them now). Run the same command again to resume.", file=progress.out, flush=True)
+    _signal_workers(pool, signal.SIGINT)
+    outcomes = []
+    while running:
+        try:
+            done, _ = futures.wait(running, timeout=1.0, return_when=futures.FIRST_COMPLETED)
+        except KeyboardInterrupt:
+            _signal_workers(pool, signal.SIGTERM)
+            continue
+        for future in done:
+            index = running.pop(future)
+            try:
+                outcomes.append(future.result())
+            except Exception as error:  # noqa: BLE001
+                outcomes.append(CellOutcome(index, "interrupted", error=str(error)))
+    return outcomes
+
+
+def _drain(updates: Any, progress: _Progress) -> None:
+    import queue as queue_module
+
     while True:
         try:
             index, done = updates.get_nowait()

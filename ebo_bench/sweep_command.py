@@ -87,8 +87,9 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("ebo-bench sweep: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
-    print(f"sweep: {report.total} cells: {report.skipped} skipped (already finished), {report.finished} trained, "
-          f"{report.interrupted} interrupted, {len(report.failed)} failed, {report.wall_time_s:.0f} s; db {args.db}")
+    print(f"sweep: {report.total} cells: {report.skipped} skipped (already finished or diverged), {report.finished} "
+          f"trained, {report.interrupted} interrupted, {len(report.failed)} failed, {len(report.diverged)} diverged, "
+          f"{report.wall_time_s:.0f} s; db {args.db}")
     if report.failed:
         return 1
     return 130 if report.interrupted else 0
