@@ -97,7 +97,7 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
             f"no results database at {path}: run `ebo-bench sweep --db {path} ...` first, or regenerate from the "
             "committed export with `ebo-bench leaderboard --from leaderboard/results.csv`")
     try:
-        store = ResultsStore(path)
+        store = ResultsStore(path, readonly=True)
     except ResultsStoreError as error:
         raise LeaderboardError(str(error)) from None
     with store:
@@ -130,10 +130,14 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
             for job_id in used_jobs:
                 first_run = store.run_ids(job_id)[0]
                 wall += _wall_time([r["elapsed_s"] for r in store.curve(first_run)])
-            for seed, (_, run_id) in sorted(by_seed.items()):
+            for seed, (job_id, run_id) in sorted(by_seed.items()):
                 for row in store.curve(run_id):
+                    if row["paper_metric"] is None:  # never skipped: "final" would silently move back
+                        raise LeaderboardError(
+                            f"results database {path}: job {job_id} ({name} on {env}, seed {seed}) has no paper "
+                            f"metric at update {int(row['update_index']) + 1}; retrain that cell")
                     curve_rows.append((name, env, seed, int(row["update_index"]) + 1, int(row["env_steps"]),
-                                       math.nan if row["paper_metric"] is None else float(row["paper_metric"])))
+                                       float(row["paper_metric"])))
             agent_config = latest["config"]["agent"]
             paper_updates = PAPER_UPDATES.get(env, DEFAULT_UPDATES)
             launcher, machine, scale = sweep_rows.get(latest["job_id"], ("train", None, None))
@@ -183,7 +187,18 @@ def load_export(path: str | Path) -> tuple[Any, Any]:
         raise LeaderboardError(f"the export {path} lacks columns {missing}; regenerate it from the database")
     if curves.empty or cells.empty:
         raise LeaderboardError(f"the export {path} holds no results")
-    return _canonical(curves[list(CURVE_FIELDS)], cells[list(CELL_FIELDS)])
+    metric = pd.to_numeric(curves["paper_metric"], errors="coerce")
+    bad = ~np.isfinite(metric.to_numpy(dtype=np.float64))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise LeaderboardError(
+            f"the export {path}: paper_metric {curves['paper_metric'].iloc[row]!r} on line {row + 2} "
+            f"({curves['agent'].iloc[row]} on {curves['env'].iloc[row]}) is not a finite number; every "
+            "update of a ranked run has one")
+    try:
+        return _canonical(curves[list(CURVE_FIELDS)], cells[list(CELL_FIELDS)])
+    except (ValueError, TypeError) as error:
+        raise LeaderboardError(f"the export {path} or its cells.csv has a value of the wrong type: {error}") from None
 
 
 def _canonical(curves: Any, cells: Any) -> tuple[Any, Any]:
@@ -684,6 +699,53 @@ def _csv(frame: Any) -> str:
     return buffer.getvalue()
 
 
+# ---- diverged jobs: shown, never ranked -------------------------------------------------
+
+DIVERGED_FIELDS = ("agent", "env", "seeds", "job_id", "diverged_update", "reason")
+
+
+def diverged_jobs(path: str | Path) -> Any:
+    """One row per diverged job of the database at ``path`` (``DIVERGED_FIELDS``)."""
+    import pandas as pd
+
+    from ebo_bench.results import ResultsStore
+    from ebo_bench.sweep import job_agent_name
+
+    with ResultsStore(path, readonly=True) as store:
+        rows = [(job_agent_name(j), j["env"], _seed_text(j["seeds"]), int(j["job_id"]),
+                 int(j["diverged_update"]) + 1, j.get("diverged_reason") or "")
+                for j in store.jobs() if j["status"] == "diverged"]
+    return pd.DataFrame(rows, columns=list(DIVERGED_FIELDS))
+
+
+def load_diverged(path: Path) -> Any:
+    """The ``diverged.csv`` of an export (none: an export written before it existed)."""
+    import pandas as pd
+
+    if not path.is_file():
+        return pd.DataFrame([], columns=list(DIVERGED_FIELDS))
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+        raise LeaderboardError(f"cannot read {path}: {error}") from None
+    if list(frame.columns) != list(DIVERGED_FIELDS):
+        raise LeaderboardError(f"{path} has columns {list(frame.columns)}, not {list(DIVERGED_FIELDS)}")
+    return frame
+
+
+def diverged_section(diverged: Any) -> str:
+    """Markdown for the jobs that diverged (none: nothing)."""
+    if diverged.empty:
+        return ""
+    lines = ["", "## Diverged runs (not ranked)", "",
+             "A loss or the paper's metric stopped being finite; these jobs are in no table or aggregate above.", "",
+             "| agent | task | seeds | job | diverged at update | why |", "| --- | --- | --- | --- | --- | --- |"]
+    for row in diverged.itertuples(index=False):
+        lines.append(f"| {row.agent} | {row.env} | {row.seeds} | {row.job_id} | {row.diverged_update} | "
+                     f"{str(row.reason).replace('|', '/')} |")
+    return "\n".join(lines) + "\n"
+
+
 def generate(db: str | Path | None = None, from_csv: str | Path | None = None, out: str | Path = "leaderboard",
              figures: bool = True, reps: int = 2000, default_db: str | Path = "results/ebo_bench.db") -> list[Path]:
     """Regenerate ``out``: README.md, results.csv, cells.csv, random_policy.csv and figures/.
@@ -691,19 +753,32 @@ def generate(db: str | Path | None = None, from_csv: str | Path | None = None, o
     out = Path(out)
     if reps < 1:
         raise LeaderboardError(f"--reps must be >= 1, got {reps}")
+    if out.exists() and not out.is_dir():
+        raise LeaderboardError(f"--out {out} is a file; give a folder (it is created if missing)")
     if from_csv is not None:
         curves, cells = load_export(from_csv)
+        diverged = load_diverged(Path(from_csv).with_name("diverged.csv"))
     else:
         curves, cells = load_database(db if db is not None else default_db)
-    out.mkdir(parents=True, exist_ok=True)
+        diverged = diverged_jobs(db if db is not None else default_db)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise LeaderboardError(f"cannot create --out {out}: {error.strerror or error}") from None
     # An export carries its measured random-policy returns: regenerating from it needs no env.
     caches = ([Path(from_csv).with_name("random_policy.csv")] if from_csv is not None else []) + [
         out / "random_policy.csv"]
     randoms = random_returns(cells, caches)
     readme, frames = build_readme(curves, cells, randoms, reps, figures)
+    readme += diverged_section(diverged)
     written = []
-    for name, text in (("results.csv", _csv(curves)), ("cells.csv", _csv(cells)),
-                       ("random_policy.csv", _csv(randoms)), ("README.md", readme)):
+    files = [("results.csv", _csv(curves)), ("cells.csv", _csv(cells)), ("random_policy.csv", _csv(randoms)),
+             ("README.md", readme)]
+    if not diverged.empty:
+        files.insert(3, ("diverged.csv", _csv(diverged)))
+    elif (out / "diverged.csv").is_file():  # from an earlier database: no longer true
+        (out / "diverged.csv").unlink()
+    for name, text in files:
         path = out / name
         if not path.is_file() or path.read_text() != text:  # leave identical files untouched
             path.write_text(text)
