@@ -17,10 +17,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad argument reported on one line (not the usage block) and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ebo_bench import __version__
 
-    parser = argparse.ArgumentParser(prog="ebo-bench", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="ebo-bench", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"ebo-bench {__version__}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():

@@ -191,8 +191,9 @@ def load_export(path: str | Path) -> tuple[Any, Any]:
     bad = ~np.isfinite(metric.to_numpy(dtype=np.float64))
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
+        raw = curves["paper_metric"].iloc[row]
         raise LeaderboardError(
-            f"the export {path}: paper_metric {curves['paper_metric'].iloc[row]!r} on line {row + 2} "
+            f"the export {path}: paper_metric {raw if isinstance(raw, str) else str(float(raw))!r} on line {row + 2} "
             f"({curves['agent'].iloc[row]} on {curves['env'].iloc[row]}) is not a finite number; every "
             "update of a ranked run has one")
     try:

@@ -141,9 +141,12 @@ class ResultsStore:
         if readonly:
             self._open_readonly()
             return
+        blocking = next((p for p in self.path.parents if p.exists() and not p.is_dir()), None)
+        if blocking is not None:
+            raise ResultsStoreError(f"cannot create results database {self.path}: {blocking} is a file, not a folder")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as error:  # a parent is a file, or the folder cannot be made
+        except OSError as error:  # e.g. a read-only folder
             raise ResultsStoreError(f"cannot create the folder of results database {self.path}: "
                                     f"{error.strerror or error}") from None
         with self._sql("open"):

@@ -136,6 +136,12 @@ def train(
         return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
 
     agent = make_agent(algo, make_env, seeds, overrides, device)
+    steps = agent.steps_per_update
+    if total_timesteps is not None and total_timesteps != preset.total_timesteps and total_timesteps % steps:
+        # Flooring it silently would record a budget the curve does not have.
+        whole = max(total_timesteps // steps, 1) * steps
+        raise ValueError(f"total steps {total_timesteps:,} is not a whole number of updates of {steps:,} env steps "
+                         f"per seed; give {whole:,} or {whole + steps:,}")
     config = {
         "algo": algo,
         "env": preset.env,

@@ -15,14 +15,16 @@ import torch
 
 # Env j of seed s is reset with seed s * ENV_SEED_STRIDE + j: disjoint for j < 2**20 envs per seed.
 ENV_SEED_STRIDE = 2**20
+# The largest training seed: its env seeds stay below 2**63 (an SQLite integer, a distinct env stream).
+MAX_SEED = 2**43 - 1
 
 
 def check_seeds(seeds: Sequence[int]) -> list[int]:
-    """The seeds as a list of distinct non-negative ints, or a ``ValueError``."""
+    """The seeds as a list of distinct ints in [0, MAX_SEED], or a ``ValueError``."""
     out = []
     for seed in seeds:
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seeds must be non-negative integers, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= MAX_SEED:
+            raise ValueError(f"seeds must be integers in [0, {MAX_SEED}] (2**43 - 1), got {seed!r}")
         out.append(int(seed))
     if not out:
         raise ValueError("give at least one seed")

@@ -28,7 +28,13 @@ def _workers(text: str) -> int:
 
 
 def _names(text: str) -> list[str]:
-    return [part.strip() for part in text.split(",") if part.strip()]
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    if not names:  # an empty list would otherwise mean "the default set", every cell
+        raise argparse.ArgumentTypeError(f"{text!r} names nothing; give comma-separated names")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise argparse.ArgumentTypeError(f"{text!r} names {', '.join(repeated)} more than once")
+    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,7 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ebo_bench.results import ResultsStoreError
+    from pathlib import Path
+
+    from ebo_bench.results import ResultsStoreError, discard_if_unused
     from ebo_bench.sweep import cell_state, open_store, plan, run_sweep
 
     try:
@@ -79,9 +87,12 @@ def run(args: argparse.Namespace) -> int:
                 if store is not None:
                     store.close()
             return 0
+        existed = Path(args.db).exists()
         report = run_sweep(cells, args.db, workers=args.workers, launcher=args.launcher, address=args.address,
                            device=args.device)
     except (ResultsStoreError, RuntimeError, ValueError) as error:
+        if not args.dry_run:
+            discard_if_unused(args.db, existed)
         print(f"ebo-bench sweep: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

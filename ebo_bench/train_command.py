@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+from collections.abc import Callable
 
 from ebo_bench.agents import AGENTS
 from ebo_bench.results import DEFAULT_PATH
+from ebo_bench.seeding import MAX_SEED
+
+MAX_SEEDS = 4096  # seeds of one job (each has its own envs and stacked networks in one process)
+MAX_TOTAL_STEPS = 10**12  # env steps per seed: far beyond any budget, and exact in a float and in SQLite
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -14,8 +21,8 @@ def parse_seeds(text: str) -> list[int]:
     text = text.strip()
     if text.isdigit():
         count = int(text)
-        if count < 1:
-            raise argparse.ArgumentTypeError(f"--seeds {text}: give at least one seed")
+        if not 1 <= count <= MAX_SEEDS:
+            raise argparse.ArgumentTypeError(f"--seeds {text}: give a count from 1 to {MAX_SEEDS}")
         return list(range(count))
     seeds: list[int] = []
     for part in text.split(","):
@@ -23,20 +30,49 @@ def parse_seeds(text: str) -> list[int]:
         if not low.isdigit() or (dash and not high.isdigit()):
             raise argparse.ArgumentTypeError(
                 f"--seeds {text!r}: give a count (20), a list (3,5,8) or ranges (10-19) of non-negative ints")
-        seeds.extend(range(int(low), int(high) + 1) if dash else [int(low)])
+        first, last = int(low), int(high) if dash else int(low)
+        if last > MAX_SEED:
+            raise argparse.ArgumentTypeError(f"--seeds {text!r}: seed {last} is above the largest seed, {MAX_SEED}")
+        if last < first:
+            raise argparse.ArgumentTypeError(f"--seeds {text!r}: range {part.strip()} is empty")
+        if len(seeds) + last - first + 1 > MAX_SEEDS:  # checked before the list is built
+            raise argparse.ArgumentTypeError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds in one job")
+        seeds.extend(range(first, last + 1))
     if len(set(seeds)) != len(seeds) or not seeds:
         raise argparse.ArgumentTypeError(f"--seeds {text!r}: seeds must be distinct")
     return seeds
 
 
-def _positive_int(text: str) -> int:
+def positive_int(maximum: int, what: str = "") -> Callable[[str], int]:
+    """An argparse type: a whole number in [1, maximum], written as ``8192`` or ``1e6``."""
+
+    def parse(text: str) -> int:
+        try:
+            number = float(text) if any(c in text.lower() for c in ".e") else int(text)
+        except (ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
+        if isinstance(number, float) and not math.isfinite(number):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if isinstance(number, float) and not number.is_integer():
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number")
+        if not 1 <= number <= maximum:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer from 1 to {maximum:,}{what}")
+        return int(number)
+
+    return parse
+
+
+def clip_range(text: str) -> float:
     try:
-        value = int(float(text)) if "e" in text.lower() else int(text)
+        value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 < value <= 1:  # also refuses nan and inf
+        raise argparse.ArgumentTypeError(f"{text!r} is not a clip range in (0, 1] (the paper uses 0.1, 0.2, 0.4)")
     return value
+
+
+_positive_int = positive_int(10**9)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,17 +81,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Gymnax task id (default: %(default)s; see `ebo-bench envs`)")
     parser.add_argument("--seeds", type=parse_seeds, default=list(range(20)),
                         help="a count N (seeds 0..N-1), a list 3,5,8 or ranges 10-19 (default: 20)")
-    parser.add_argument("--clip-eps", type=float, default=None,
+    parser.add_argument("--clip-eps", type=clip_range, default=None,
                         help="PPO clip range c (ratio and value update; ECPPO clips at c*phi(U)); default 0.2")
-    parser.add_argument("--total-steps", type=_positive_int, default=None,
-                        help="env steps per seed (default: the paper's budget for the task)")
+    parser.add_argument("--total-steps", type=positive_int(MAX_TOTAL_STEPS), default=None,
+                        help="env steps per seed, whole updates (8192 per PPO update; default: the paper's budget "
+                             "for the task)")
     parser.add_argument("--gymnax", choices=("0.0.x", "1.0.1"), default=None,
                         help="Gymnax semantics of the task (default: 0.0.x, the paper's)")
     parser.add_argument("--bootstrap-truncation", action="store_true",
                         help="bootstrap truncated episodes from the value of their final observation "
                              "(needs --gymnax 1.0.1; default: every done is terminal, as the paper)")
     parser.add_argument("--device", default="cpu", help="torch device: cpu (default) or cuda")
-    parser.add_argument("--threads", type=_positive_int, default=1,
+    parser.add_argument("--threads", type=positive_int(os.cpu_count() or 1, " (this machine's cores)"), default=1,
                         help="torch intra-op threads, recorded with the runs (default: 1, fastest on a "
                              "busy small machine)")
     parser.add_argument("--db", default=str(DEFAULT_PATH), help="results database (default: %(default)s)")
@@ -66,7 +103,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ebo_bench.results import ResultsStore, ResultsStoreError
+    from pathlib import Path
+
+    from ebo_bench.results import ResultsStore, ResultsStoreError, discard_if_unused
     from ebo_bench.runner import ResumeError, train
     from envs.registry import task_path
 
@@ -75,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
         overrides["clip_eps"] = args.clip_eps
     if args.bootstrap_truncation:
         overrides["bootstrap_truncation"] = True
+    existed = Path(args.db).exists()
     try:
         task_path(args.env)  # an unknown task is refused before the database is created
         with ResultsStore(args.db) as store:
@@ -83,7 +123,9 @@ def run(args: argparse.Namespace) -> int:
                 gymnax_compat=args.gymnax, device=args.device, threads=args.threads,
                 checkpoint_every=args.checkpoint_every, resume=args.resume, progress=not args.no_progress,
             )
-    except (ResultsStoreError, ResumeError, ValueError) as error:
+    except (ResultsStoreError, ResumeError, ValueError, FileNotFoundError) as error:
+        # FileNotFoundError: a task's data (MNIST) is missing; its message says where to put it.
+        discard_if_unused(args.db, existed)  # a command that failed before training leaves no file behind
         print(f"ebo-bench train: {error}", file=sys.stderr)
         return 2
     done = f"{result.updates_done}/{result.num_updates} updates"

@@ -149,6 +149,10 @@ class Task(abc.ABC):
                 f"{valid + ['gymnax_compat']}"
             )
         self.gymnax_compat = gymnax_compat
+        for name, value in params.items():
+            # NaN passes every range check (each comparison is False), and inf most of them.
+            if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+                raise ValueError(f"{self.gymnax_id}: {name} must be a finite number, got {value!r}")
         self.params = self.Params(**params)
         self.check_params()
 
@@ -158,6 +162,8 @@ class Task(abc.ABC):
         """Raise ``ValueError`` for a parameter outside its valid range."""
         steps = getattr(self.params, "max_steps_in_episode", 1)
         require_positive(self.gymnax_id, "max_steps_in_episode", steps)
+        if not float(steps).is_integer():
+            raise ValueError(f"{self.gymnax_id}: max_steps_in_episode must be a whole number of steps, got {steps!r}")
 
     @abc.abstractmethod
     def reset(self, rng: BatchRandom) -> Any:

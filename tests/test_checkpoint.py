@@ -176,3 +176,13 @@ def test_seeds_are_not_taken_modulo_2_64():
         env_keys(2**64 + 1, 2)
     env = TaskVectorEnv(task_path("CartPole-v1"), num_envs=2)
     assert env.reset(seed=np.uint64(7))[0].shape == (2, 4)  # a numpy integer is a seed too
+
+
+@pytest.mark.parametrize("params, message", [
+    ({"gravity": float("nan")}, "CartPole-v1: gravity must be a finite number, got nan"),
+    ({"gravity": float("inf")}, "CartPole-v1: gravity must be a finite number, got inf"),
+    ({"max_steps_in_episode": 1.5}, "max_steps_in_episode must be a whole number of steps, got 1.5"),
+])
+def test_task_parameters_that_are_not_numbers_of_the_task_are_refused(params, message):
+    with pytest.raises(ValueError, match=message):
+        TaskVectorEnv(task_path("CartPole-v1"), num_envs=2, **params)

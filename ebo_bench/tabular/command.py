@@ -13,35 +13,53 @@ from ebo_bench.tabular.blas import blas_threads
 from ebo_bench.tabular.overestimation import OverestimationConfig
 
 
+def _count(text: str) -> int:
+    if not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive integer")
+    return int(text)
+
+
+def _seed(text: str) -> int:
+    if not text.strip().isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a non-negative integer seed")
+    return int(text)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     default = OverestimationConfig()
     parser.add_argument(
         "--out", type=Path, default=Path("results/tabular"), help="output folder (default: %(default)s)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")
+    parser.add_argument("--seed", type=_seed, default=0, help="seed of every random draw (default: %(default)s)")
     parser.add_argument(
-        "--mdps", type=int, default=default.num_mdps, help="overestimation: random MDPs (default: %(default)s)"
+        "--mdps", type=_count, default=default.num_mdps, help="overestimation: random MDPs (default: %(default)s)"
     )
     parser.add_argument(
         "--chains",
-        type=int,
+        type=_count,
         default=default.chains,
         help="overestimation: chains per MDP and noise level (default: %(default)s)",
     )
     parser.add_argument(
         "--iterations",
-        type=int,
+        type=_count,
         default=default.iterations,
         help="overestimation: EBO iterations per chain (default: %(default)s)",
     )
     parser.add_argument(
-        "--blas-threads", type=int, default=1,
+        "--blas-threads", type=_count, default=1,
         help="BLAS threads: the products are small, and on a busy 2-core machine 2 threads ran 5x slower than 1 "
         "(default: %(default)s)",
     )  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
+    if args.out.exists() and not args.out.is_dir():
+        print(f"ebo-bench tabular: --out {args.out} is a file; give a folder (it is created if missing)",
+              file=sys.stderr)
+        return 2
     with blas_threads(args.blas_threads):
         return regenerate(args)
 

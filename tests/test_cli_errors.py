@@ -1,0 +1,123 @@
+"""Every bad input of issue 14 (items 6 and 7): one line on stderr, exit status 2, no traceback,
+and no database file left behind by a command that failed before training."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from ebo_bench import cli
+from ebo_bench.leaderboard import CELL_FIELDS, CURVE_FIELDS
+from ebo_bench.results import ResultsStore
+from ebo_bench.runner import train
+
+TRAIN = ["train", "--seeds", "1", "--total-steps", "8192", "--no-progress"]
+
+# (arguments, what the message says); {db} is a fresh database path, {file} an existing file,
+# {csv_abc} / {csv_inf} an export whose paper_metric is abc / inf, {empty} a 0-byte file.
+CASES = {
+    "mnist data missing": (["train", "--env", "MNISTBandit-bsuite", "--seeds", "1", "--total-steps", "8192",
+                            "--no-progress", "--db", "{db}"], "needs the four MNIST IDX files in"),
+    "95 GiB of seeds": (["train", "--seeds", "0-99999999", "--db", "{db}"], "more than 4096 seeds in one job"),
+    "seed above int64": (["train", "--seeds", "9223372036854775808,1", "--db", "{db}"],
+                         "seed 9223372036854775808 is above the largest seed, 8796093022207"),
+    "total steps 1e400": (["train", "--total-steps", "1e400", "--db", "{db}"], "'1e400' is not a finite number"),
+    "total steps 1e30": (["train", "--total-steps", "1e30", "--db", "{db}"],
+                         "'1e30' is not an integer from 1 to 1,000,000,000,000"),
+    "total steps 8192.5": (["train", "--total-steps", "8192.5", "--db", "{db}"], "'8192.5' is not a whole number"),
+    "total steps 15000": ([*TRAIN[:3], "--total-steps", "15000", "--no-progress", "--db", "{db}"],
+                          "total steps 15,000 is not a whole number of updates of 8,192 env steps per seed; "
+                          "give 8,192 or 16,384"),
+    "clip 1e308": (["train", "--clip-eps", "1e308", "--db", "{db}"], "'1e308' is not a clip range in (0, 1]"),
+    "clip inf": (["train", "--clip-eps", "inf", "--db", "{db}"], "'inf' is not a clip range in (0, 1]"),
+    "clip nan": (["train", "--clip-eps", "nan", "--db", "{db}"], "'nan' is not a clip range in (0, 1]"),
+    "1000 threads": (["train", "--threads", "1000", "--db", "{db}"], "(this machine's cores)"),
+    "db under a file": ([*TRAIN, "--db", "{file}/sub/results.db"], "is a file, not a folder"),
+    "db in a read-only folder": ([*TRAIN, "--db", "/proc/ebo-bench-test.db"],
+                                 "cannot open results database /proc/ebo-bench-test.db"),
+    "configuration error": ([*TRAIN, "--bootstrap-truncation", "--db", "{db}"],
+                            "bootstrap_truncation needs Gymnax 1.0.1 semantics"),
+    "leaderboard out is a file": (["leaderboard", "--db", "{db}", "--out", "{file}"], "is a file; give a folder"),
+    "leaderboard csv abc": (["leaderboard", "--from", "{csv_abc}", "--out", "{out}", "--no-figures"],
+                            "paper_metric 'abc' on line 2 (ppo-c0.2 on CartPole-v1) is not a finite number"),
+    "leaderboard csv inf": (["leaderboard", "--from", "{csv_inf}", "--out", "{out}", "--no-figures"],
+                            "paper_metric 'inf' on line 2 (ppo-c0.2 on CartPole-v1) is not a finite number"),
+    "leaderboard empty file": (["leaderboard", "--db", "{empty}", "--out", "{out}"],
+                               "is empty, not an ebo-bench results database"),
+    "tabular mdps 0": (["tabular", "--mdps", "0", "--out", "{out}"], "argument --mdps: '0' is not a positive integer"),
+    "tabular seed -1": (["tabular", "--seed", "-1", "--out", "{out}"], "'-1' is not a non-negative integer seed"),
+    "tabular out is a file": (["tabular", "--out", "{file}"], "is a file; give a folder"),
+    "sweep envs ,": (["sweep", "--envs", ",", "--db", "{db}"], "',' names nothing"),
+    "sweep envs repeated": (["sweep", "--envs", "CartPole-v1,Catch-bsuite,CartPole-v1", "--db", "{db}"],
+                            "names CartPole-v1 more than once"),
+    "sweep algos repeated": (["sweep", "--algos", "ppo-c0.2,ppo-c0.2", "--db", "{db}"],
+                             "names ppo-c0.2 more than once"),
+    "sweep seeds": (["sweep", "--seeds", "0-99999999", "--db", "{db}"], "more than 4096 seeds in one job"),
+}
+
+
+def export_with_metric(folder, value):
+    folder.mkdir()
+    with open(folder / "results.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(CURVE_FIELDS)
+        writer.writerow(["ppo-c0.2", "CartPole-v1", 0, 1, 8192, value])
+    with open(folder / "cells.csv", "w", newline="") as f:
+        csv.writer(f).writerow(CELL_FIELDS)
+        csv.writer(f).writerow(["x"] * len(CELL_FIELDS))
+    return folder / "results.csv"
+
+
+def run_cli(argv, capsys):
+    try:
+        code = cli.main(argv)
+    except SystemExit as exit_:  # argparse
+        code = exit_.code
+    captured = capsys.readouterr()
+    return code, captured.err
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, monkeypatch):
+    import envs.bsuite.mnist_bandit as mnist
+
+    def offline(*args, **kwargs):
+        raise OSError("offline (test)")
+
+    monkeypatch.setattr(mnist, "download", offline)  # never the network
+    monkeypatch.setenv("EBO_BENCH_MNIST_DIR", str(tmp_path / "no-mnist"))
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "empty.db").touch()
+    places = {"db": tmp_path / "results" / "new.db", "file": tmp_path / "a_file", "out": tmp_path / "out",
+              "csv_abc": export_with_metric(tmp_path / "abc", "abc"),
+              "csv_inf": export_with_metric(tmp_path / "inf", "inf"), "empty": tmp_path / "empty.db"}
+    argv, message = CASES[case]
+    code, err = run_cli([arg.format(**places) for arg in argv], capsys)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert message in err
+    assert not places["db"].exists()  # nothing left behind
+    assert (tmp_path / "empty.db").stat().st_size == 0
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage"])
+def test_resume_from_a_damaged_checkpoint_names_the_job_and_runs_nothing(damage, tmp_path, capsys):
+    db = tmp_path / "db"
+    with ResultsStore(db) as store:
+        with pytest.raises(RuntimeError):
+            def crash(update, metrics):
+                raise RuntimeError("crash")
+            # The configuration `train --seeds 1 --total-steps 16384 --checkpoint-every 1` records.
+            train("ppo", "CartPole-v1", [0], store, total_timesteps=16384, checkpoint_every=1, progress=False,
+                  on_update=lambda u, m: crash(u, m) if u == 1 else None)
+        job_id = store.jobs()[0]["job_id"]
+        blob = store.checkpoint(job_id)[1]
+        store.save_checkpoint(job_id, 1, blob[: len(blob) // 3] if damage == "truncated" else b"\x00garbage" * 99)
+    code, err = run_cli(["train", "--seeds", "1", "--total-steps", "16384", "--checkpoint-every", "1",
+                         "--no-progress", "--db", str(db), "--resume"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"job {job_id} of ppo on CartPole-v1" in err and "Start the job over" in err
+    assert ("truncated or corrupt" if damage == "truncated" else "not an ebo-bench checkpoint") in err
+    with ResultsStore(db) as store:
+        assert store.jobs()[0]["status"] == "failed" and store.jobs()[0]["updates_done"] == 2
