@@ -317,7 +317,8 @@ def _worker_init(threads: int, parent_pid: int) -> None:
 
     # Its own process group: a terminal's Ctrl-C reaches the sweep only, which passes exactly one
     # SIGINT on to each worker (two would mean "stop now").
-    os.setpgrp()
+    if hasattr(os, "setpgrp"):
+        os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # idle workers ignore Ctrl-C; a training one stops cleanly
     die_with_parent(parent_pid)
     torch.set_num_threads(threads)

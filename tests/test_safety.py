@@ -122,6 +122,13 @@ def test_a_version_1_database_is_upgraded_on_write_and_left_alone_on_read(tmp_pa
         assert store.jobs()[0]["diverged_update"] is None
 
 
+def test_a_training_waits_minutes_for_another_writers_lock(tmp_path):
+    """A lock held for over 30 s (a sweep's workers checkpointing big replay buffers) used to abort
+    training and leave its job running; the wait is now ten minutes."""
+    with ResultsStore(tmp_path / "db") as store:
+        assert store.conn.execute("PRAGMA busy_timeout").fetchone()[0] == 600_000
+
+
 def test_reading_never_writes_a_schema_into_an_empty_file(tmp_path):
     empty = tmp_path / "empty.db"
     empty.touch()
