@@ -72,7 +72,9 @@ def unpack(blob: bytes) -> Any:
         raise CheckpointError(f"checkpoint is truncated or corrupt (no torch archive after the header, "
                               f"{len(blob)} bytes)")
     try:
-        payload = torch.load(io.BytesIO(blob[start:]), map_location="cpu", weights_only=True)
+        stream = io.BytesIO(blob)  # shares blob's memory; read from the archive's start, no copy of 100 MB
+        stream.seek(start)
+        payload = torch.load(stream, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
         # weights_only refused an object (a class, a function, a reduce call): refused unrun.
         raise CheckpointError(f"checkpoint holds something other than tensors and plain values, refused "
