@@ -134,3 +134,26 @@ def test_a_diverged_cell_is_reported_and_not_trained_again(tmp_path):
     assert second.skipped == 1
     assert second.diverged == [("ppo-c0.2 on CartPole-v1", "diverged in an earlier run, skipped")]
     assert [status for _, status, _ in jobs(tmp_path / "db")] == ["diverged"]
+
+
+def test_a_sweep_never_runs_a_planted_checkpoint_it_resumes(tmp_path):
+    """A sweep resumes partial cells on its own: with a planted pickle it starts the cell over."""
+    from ebo_bench.results import ResultsStore
+    from ebo_bench.runner import train
+    from ebo_bench.sweep import Cell, SweepAgent, run_sweep
+    from tests.test_checkpoint import malicious_blobs
+
+    cell = Cell(SweepAgent("ppo-c0.2", "ppo", (("clip_eps", 0.2),)), "CartPole-v1", (0,), 2 * 8192)
+    marker, db = tmp_path / "ran", tmp_path / "db"
+
+    def crash(update, metrics):
+        raise RuntimeError("crash after the first update's checkpoint")
+
+    with ResultsStore(db) as store:
+        with pytest.raises(RuntimeError):
+            train("ppo", "CartPole-v1", [0], store, overrides=cell.agent.settings, total_timesteps=cell.total_timesteps,
+                  checkpoint_every=1, progress=False, on_update=crash)
+        store.save_checkpoint(store.jobs()[0]["job_id"], 1, malicious_blobs(marker)["with header"])
+    report = run_sweep([cell], db, workers=1, out=None)
+    assert [o.status for o in report.outcomes] == ["finished"] and not marker.exists()
+    assert [status for _, status, _ in jobs(db)] == ["failed", "finished"]  # started over as a new job
