@@ -20,9 +20,7 @@ from __future__ import annotations
 import abc
 import contextlib
 import dataclasses
-import io
 import math
-import pickle
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -30,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ebo_bench import checkpoint
 from ebo_bench.deep.distributions import Ensemble
 from ebo_bench.deep.explore import epsilon_greedy, linear_epsilon
 from ebo_bench.deep.nets import StackedConvNet, StackedMLP, fan_in_init_
@@ -409,9 +408,9 @@ class ValueAgent(abc.ABC):
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict(),
             "generators": {name: [g.get_state() for g in gens] for name, gens in self.generators.items()},
-            "env": pickle.dumps(self.env),
-            "obs": torch.from_numpy(np.array(self.obs)),
-            "active": torch.from_numpy(self.active.copy()),
+            "env": self.env.get_state(),  # arrays and plain values: a checkpoint never holds code
+            "obs": np.array(self.obs),
+            "active": self.active.copy(),
             "episodes": self.episodes.state_dict(),
         }
 
@@ -426,18 +425,18 @@ class ValueAgent(abc.ABC):
         for name, gens in self.generators.items():
             for g, g_state in zip(gens, state["generators"][name], strict=True):
                 g.set_state(g_state)
-        self.env = pickle.loads(state["env"])
-        self.obs = state["obs"].numpy()
-        self.active = state["active"].numpy().copy()
+        self.env.set_state(state["env"])
+        self.obs = np.array(state["obs"])
+        self.active = np.array(state["active"], dtype=np.int64)
         self.episodes.load_state_dict(state["episodes"])
 
     def save(self) -> bytes:
-        buffer = io.BytesIO()
-        torch.save(self.state_dict(), buffer)
-        return buffer.getvalue()
+        """The checkpoint as data (``ebo_bench.checkpoint``): the replay buffer included, so a resumed
+        run continues exactly; loading it never runs code."""
+        return checkpoint.pack(self.state_dict())
 
     def restore(self, blob: bytes) -> None:
-        self.load_state_dict(torch.load(io.BytesIO(blob), map_location="cpu", weights_only=False))
+        self.load_state_dict(checkpoint.unpack(blob))
 
 
 def config_for_task(defaults: dict[str, ValueConfig], task_id: str, overrides: dict[str, Any]) -> ValueConfig:

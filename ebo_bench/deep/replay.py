@@ -142,7 +142,7 @@ class Replay:
         return batch
 
     def state_dict(self) -> dict[str, Any]:
-        return {"count": self.count, **{name: torch.from_numpy(array) for name, array in self.arrays.items()}}
+        return {"count": self.count, **self.arrays}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.count = int(state["count"])
