@@ -275,6 +275,8 @@ class TaskEnv(gym.Env):
     ``truncated`` (the time limit is part of the task, as in Gymnax); call ``reset`` then.
 
     Env 0 of a ``TaskVectorEnv`` reset with the same seed follows the same trajectory.
+    ``step`` returns the reward as a Python ``float`` and the flags as Python ``bool`` (the
+    vector env returns arrays of the task's dtypes).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -311,7 +313,9 @@ class TaskEnv(gym.Env):
         terminated, truncated = self.task.flags(terminated, truncated)
         self._ended = bool(terminated[0] or truncated[0])
         obs = self.task.observe(self._state)[0]
-        return obs, reward[0], bool(terminated[0]), bool(truncated[0]), {}
+        # Python scalars, as Gymnasium's own envs return them: SB3's checker rejects a numpy
+        # float32 reward. float32 -> float is exact, so the value is env 0's of a batch.
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), {}
 
     @property
     def state(self) -> Any:

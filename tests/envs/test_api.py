@@ -3,6 +3,8 @@ modes, seeding and per-env streams, and errors on bad input."""
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -26,7 +28,9 @@ def test_check_env_passes(gymnax_id):
         # Gymnasium's checker asserts that the first step does not truncate; a one-step task
         # (MNISTBandit: terminated and truncated every step, as in Gymnax) gets room for two.
         env = make(gymnax_id, max_steps_in_episode=2)
-    check_env(env.unwrapped, skip_render_check=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the checker's warnings are defects too
+        check_env(env.unwrapped, skip_render_check=True)
 
 
 @pytest.mark.parametrize("gymnax_id", ALL_TASKS)
@@ -148,7 +152,7 @@ def test_single_env_follows_env_zero_of_a_batch(gymnax_id):
             np.testing.assert_array_equal(obs, info["final_obs"][0])
             break
         np.testing.assert_array_equal(obs, vobs[0])
-        assert reward == vreward[0] and type(reward) is type(vreward[0])
+        assert reward == vreward[0] and type(reward) is float
 
 
 @pytest.mark.parametrize("gymnax_id", ALL_TASKS)
