@@ -7,22 +7,55 @@ import argparse
 import importlib
 import sys
 
-# name -> (module, one-line help)
+# name -> (module, what the command does: one line of `ebo-bench --help` at 80 columns).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "envs": ("ebo_bench.env_listing", "list every registered task and its spaces"),
-    "train": ("ebo_bench.train_command", "train an agent on a task, S seeds at once"),
+    "envs": ("ebo_bench.env_listing", "list every task: spaces, dtypes, episode limits"),
+    "train": ("ebo_bench.train_command", "train an agent (PPO, ECPPO, ...) on a task, S seeds at once"),
     "tabular": ("ebo_bench.tabular.command", "regenerate the paper's tabular EBO figures"),
-    "leaderboard": ("ebo_bench.leaderboard_command", "regenerate leaderboard/ (tables, statistics, figures, CSV)"),
-    "sweep": ("ebo_bench.sweep_command", "train every agent x task cell of a suite into the results database"),
+    "leaderboard": ("ebo_bench.leaderboard_command", "regenerate leaderboard/ from the results database"),
+    "sweep": ("ebo_bench.sweep_command", "train every agent x task cell into the results database"),
 }
+
+# Line breaks as written: the formatter keeps the epilog's commands whole, so it wraps nothing.
+DESCRIPTION = """\
+Benchmark suite for uncertainty-aware RL: Gymnasium ports of the 17 Gymnax
+discrete tasks, PPO and ECPPO trained many seeds at once, sweeps, leaderboard."""
+# The README's two commands, so that --help alone gets a new user started.
+INSTALL_AND_TRAIN = (
+    'python -m venv .venv && . .venv/bin/activate && pip install torch==2.13.0 && pip install -e ".[dev]" '
+    "&& ebo-bench train"
+)
+RUN_THE_TESTS = "python -m pytest -q"
+EPILOG = f"""\
+install and train (in a clone; trains PPO on CartPole-v1, 20 seeds at once):
+  {INSTALL_AND_TRAIN}
+run the tests:
+  {RUN_THE_TESTS}
+
+`ebo-bench COMMAND --help` lists a command's options."""
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the epilog's commands unwrapped, and sizes the command column for the indented
+    command names: argparse (3.11) measures them at the outer indent, so a long name such as
+    ``leaderboard`` pushed its help onto a second line."""
+
+    def add_argument(self, action: argparse.Action) -> None:
+        super().add_argument(action)
+        if action.help is argparse.SUPPRESS:
+            return
+        for subaction in self._iter_indented_subactions(action):  # indents while it yields
+            length = len(self._format_action_invocation(subaction)) + self._current_indent
+            self._action_max_length = max(self._action_max_length, length)
 
 
 def build_parser() -> argparse.ArgumentParser:
     from ebo_bench import __version__
 
-    parser = argparse.ArgumentParser(prog="ebo-bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="ebo-bench", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=_HelpFormatter)
     parser.add_argument("--version", action="version", version=f"ebo-bench {__version__}")
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for name, (module, help_text) in COMMANDS.items():
         sub = commands.add_parser(name, help=help_text, description=help_text)
         sub.set_defaults(_module=module)

@@ -1,10 +1,13 @@
 """The ``ebo-bench`` entry point and ``ebo-bench envs``."""
 
 import json
+import re
+from pathlib import Path
 
 import gymnasium as gym
+import pytest
 
-from ebo_bench.cli import main
+from ebo_bench.cli import COMMANDS, main
 from envs.registry import TASKS
 
 
@@ -39,3 +42,27 @@ def test_train_runs_on_built_in_defaults():
 
     args = build_parser().parse_args(["train"])
     assert (args.algo, args.env, args.seeds, args.total_steps) == ("ppo", "CartPole-v1", list(range(20)), None)
+
+
+def readme_command(heading: str) -> str:
+    """The one-line command of the README's fenced block under ``heading``."""
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    block = re.search(re.escape(heading) + r".*?```bash\n(.*?)\n```", readme, re.S)
+    assert block, f"README has no bash block under {heading!r}"
+    return block.group(1).strip()
+
+
+def test_help_has_one_line_per_command_and_the_readme_commands(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")  # argparse wraps at the terminal's width
+    with pytest.raises(SystemExit) as exited:
+        main(["--help"])
+    assert exited.value.code == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    for name, (_, help_text) in COMMANDS.items():
+        assert any(re.fullmatch(rf"\s+{name}\s+{re.escape(help_text)}", line) for line in lines), (
+            f"{name!r} and its help are not one line of:\n{text}")
+    assert all(len(line) <= 80 for line in lines if "pip install" not in line), text
+    for heading in ("**Install and run**", "**Run the tests:**"):
+        assert readme_command(heading) in text
+    assert "subcommand" not in text  # the module's developer docstring stays out of the help
