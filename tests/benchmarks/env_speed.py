@@ -62,6 +62,8 @@ for task in tasks:
             run(jax.random.PRNGKey(calls + 1)).block_until_ready()
             calls += 1
         out[task][str(n)] = calls * steps * n / (time.perf_counter() - start)
+import importlib.metadata
+out["_versions"] = {"jax": jax.__version__, "gymnax": importlib.metadata.version("gymnax")}
 print(json.dumps(out))
 '''
 
