@@ -74,19 +74,29 @@ _MALLOC_TUNED: bool | None = None
 # State helpers: pure functions over frozen dataclasses of batched arrays.
 
 
+# Columns of at most this many bytes are copied rather than proven unshared: walking the owners
+# of every array in reach costs more than copying a small column (CartPole at batch 64: 4 us of
+# owner walks against five 256-byte copies).
+SMALL_COLUMN_BYTES = 1 << 14
+
+
 def replace_rows(state: Any, index: np.ndarray, rows: Any, in_place_unless_shared_with: tuple = ()) -> Any:
     """``state`` with its batch rows ``index`` taken from ``rows``.
 
     Columns are copied first. With ``in_place_unless_shared_with`` (the state ``state`` was
     stepped from, and the arrays already handed out: reward, flags, observation), a column
-    whose memory belongs to none of them is a fresh array of the kernel's step and is written
-    in place instead.
+    larger than ``SMALL_COLUMN_BYTES`` whose memory belongs to none of them is a fresh array of
+    the kernel's step and is written in place instead.
     """
-    in_place = bool(in_place_unless_shared_with)
-    shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)} if in_place else set()
+    shared = None
     updates = {}
     for name, column in vars(state).items():
-        if not in_place or _owner(column) in shared:
+        if in_place_unless_shared_with and column.nbytes > SMALL_COLUMN_BYTES:
+            if shared is None:
+                shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)}
+            if _owner(column) in shared:
+                column = column.copy()
+        else:
             column = column.copy()
         column[index] = getattr(rows, name)
         updates[name] = column
@@ -214,20 +224,26 @@ class Task(abc.ABC):
             raise ValueError(
                 f"{self.gymnax_id}: actions must have shape ({num_envs},), got shape {array.shape}"
             )
-        if not np.issubdtype(array.dtype, np.integer):
-            raise ValueError(
-                f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
-                f"got dtype {array.dtype}"
-            )
+        # int64 (the runner's and numpy's default integers) is checked without a copy or a
+        # dtype lookup; any other integer type is converted first.
+        checked = array if array.dtype == np.int64 else None
+        if checked is None:
+            if not np.issubdtype(array.dtype, np.integer):
+                raise ValueError(
+                    f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
+                    f"got dtype {array.dtype}"
+                )
+            # uint64 values past int64's range wrap to negatives here, and fail below.
+            checked = array.astype(np.int64)
         # One comparison catches both ends: negatives wrap to huge unsigned values.
-        bad = array.astype(np.uint64, copy=False) >= self.num_actions
+        bad = checked.view(np.uint64) >= self.num_actions
         if bad.any():
             where = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"{self.gymnax_id}: action {array[where]} (env {where}) is outside the action "
                 f"space; valid actions are 0..{self.num_actions - 1}"
             )
-        return array.astype(np.int64, copy=False)
+        return checked
 
     def describe(self) -> dict[str, Any]:
         return {

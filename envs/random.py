@@ -14,6 +14,7 @@ state; its statistical quality is ample for environment noise.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -25,7 +26,10 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _MAX_PER_DRAW = 1 << 16
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 _ONE = np.uint64(1)
-_SPAN = np.uint64(_MAX_PER_DRAW)
+# A draw hashes key + golden * (counter * span + position), computed as
+# counter * (golden * span) + golden * position + key: the same value modulo 2**64, in fewer
+# array operations. Products of Python ints, reduced, so that numpy scalars never overflow.
+_GOLDEN_SPAN = np.uint64((0x9E3779B97F4A7C15 * _MAX_PER_DRAW) % (1 << 64))
 
 
 def mix64(x: np.ndarray) -> np.ndarray:
@@ -49,6 +53,14 @@ def env_keys(seed: int, num_envs: int) -> np.ndarray:
     base = mix64(np.array([int(seed) % (1 << 64)], dtype=np.uint64))
     index = np.arange(1, num_envs + 1, dtype=np.uint64)
     return mix64(base + _GOLDEN * index)
+
+
+@functools.lru_cache(maxsize=64)
+def _positions(count: int) -> np.ndarray:
+    """golden * position for the positions 0..count-1 of one draw (read-only, shared)."""
+    positions = np.arange(count, dtype=np.uint64) * _GOLDEN
+    positions.flags.writeable = False
+    return positions
 
 
 class BatchRandom:
@@ -81,8 +93,10 @@ class BatchRandom:
         """A view on the envs ``index`` that shares (and advances) their counters."""
         view = BatchRandom.__new__(BatchRandom)
         view._keys, view._counters = self._keys, self._counters
-        base = np.arange(len(self._keys)) if self._index is None else self._index
-        view._index = base[np.asarray(index)]
+        index = np.asarray(index)
+        if index.dtype == np.bool_:
+            index = np.flatnonzero(index)
+        view._index = index if self._index is None else self._index[index]
         return view
 
     def bits(self, size: tuple[int, ...] = ()) -> np.ndarray:
@@ -91,18 +105,17 @@ class BatchRandom:
         if count > _MAX_PER_DRAW:
             raise ValueError(f"at most {_MAX_PER_DRAW} numbers per env per draw, asked for {count}")
         if self._index is None:
-            keys, counters = self._keys, self._counters * _SPAN
+            keys, x = self._keys, self._counters * _GOLDEN_SPAN
             self._counters += _ONE
         else:
-            keys, counters = self._keys[self._index], self._counters[self._index]
-            self._counters[self._index] = counters + _ONE
-            counters *= _SPAN
+            keys, x = self._keys[self._index], self._counters[self._index]
+            self._counters[self._index] = x + _ONE
+            x *= _GOLDEN_SPAN
         if count == 1:
-            x = counters
+            x += keys
         else:
-            x = counters[:, None] + np.arange(count, dtype=np.uint64)
-        x *= _GOLDEN
-        x += keys if count == 1 else keys[:, None]
+            x = x[:, None] + _positions(count)
+            x += keys[:, None]
         return _mix_in_place(x).reshape((len(keys), *size))
 
     def uniform(self, size: tuple[int, ...] = (), low: float = 0.0, high: float = 1.0) -> np.ndarray:
