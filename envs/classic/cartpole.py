@@ -93,4 +93,9 @@ class CartPole(Task):
         return (np.abs(state.x) > p.x_threshold) | (np.abs(state.theta) > p.theta_threshold_radians)
 
     def observe(self, state: State) -> np.ndarray:
-        return np.stack([state.x, state.x_dot, state.theta, state.theta_dot], axis=1)
+        # Written column by column: np.stack's generic checks cost three times as much at small
+        # batches, and the vector env observes twice in a step that resets envs.
+        obs = np.empty((len(state.x), 4), np.float32)
+        for i, column in enumerate((state.x, state.x_dot, state.theta, state.theta_dot)):
+            obs[:, i] = column
+        return obs

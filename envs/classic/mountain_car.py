@@ -98,4 +98,7 @@ class MountainCar(Task):
         return (state.position >= self._goal_position) & (state.velocity >= self._goal_velocity)
 
     def observe(self, state: State) -> np.ndarray:
-        return np.stack([state.position, state.velocity], axis=1)
+        # Written column by column: cheaper than np.stack at small batches (see CartPole).
+        obs = np.empty((len(state.position), 2), np.float32)
+        obs[:, 0], obs[:, 1] = state.position, state.velocity
+        return obs
