@@ -37,16 +37,16 @@ def pytest_addoption(parser):
 @pytest.fixture(scope="session")
 def gymnax_rates(request) -> dict:
     """Gymnax env-steps/s per task and batch (``{task: {"1024": rate}}``; ``{}`` without Gymnax),
-    measured once for every port at ``env_speed.BATCHES``."""
-    from envs.registry import TASKS
-
+    measured once, at ``env_speed.BATCHES``, for the tasks of the selected benchmarks."""
     python = request.config.getoption("--gymnax-python")
     if python == "none":
         return {}
-    rates = env_speed.time_gymnax(list(TASKS), request.config.getoption("--gymnax-seconds"),
-                                  python)
-    request.config.ebo_bench_gymnax = rates
-    return rates
+    params = [item.callspec.params for item in request.session.items if hasattr(item, "callspec")]
+    tasks = sorted({p["task"] for p in params if "task" in p})
+    timed = env_speed.time_gymnax(tasks, request.config.getoption("--gymnax-seconds"), python)
+    request.config.ebo_bench_gymnax = timed
+    # Over the median call, as the ports are (a timer from before that statistic has only the mean).
+    return timed.get("_median", timed)
 
 
 def pytest_benchmark_update_json(config, benchmarks, output_json):

@@ -57,11 +57,15 @@ for task in tasks:
             return total
         run = jax.jit(run)
         run(jax.random.PRNGKey(0)).block_until_ready()
-        calls, start = 0, time.perf_counter()
+        calls, start, durations = 0, time.perf_counter(), []
         while time.perf_counter() - start < seconds:
+            begin = time.perf_counter()
             run(jax.random.PRNGKey(calls + 1)).block_until_ready()
+            durations.append(time.perf_counter() - begin)
             calls += 1
         out[task][str(n)] = calls * steps * n / (time.perf_counter() - start)
+        # Also over the median call, the statistic of the pytest benchmarks (robust to load).
+        out.setdefault("_median", {}).setdefault(task, {})[str(n)] = steps * n / sorted(durations)[len(durations) // 2]
 import importlib.metadata
 out["_versions"] = {"jax": jax.__version__, "gymnax": importlib.metadata.version("gymnax")}
 print(json.dumps(out))
