@@ -237,7 +237,7 @@ class Task(abc.ABC):
             checked = array.astype(np.int64)
         # One comparison catches both ends: negatives wrap to huge unsigned values.
         bad = checked.view(np.uint64) >= self.num_actions
-        if bad.any():
+        if np.count_nonzero(bad):  # a third of ``bad.any()``'s cost at small batches
             where = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"{self.gymnax_id}: action {array[where]} (env {where}) is outside the action "
@@ -420,16 +420,19 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError(f"{self.task.gymnax_id}: call reset() before step()")
         task = self.task
         actions = task.check_actions(actions, self.num_envs)
-        restart = None
-        if self._ended.any():
+        # The rows that ended, by ``nonzero`` on the flags: one call instead of ``any`` then
+        # ``flatnonzero``, a tenth of the cost at small batches (measured: 0.2 us against 1.8 us).
+        restart = self._ended.nonzero()[0]
+        if len(restart) == 0:
+            restart = None
+        else:
             if self.autoreset_mode == AutoresetMode.DISABLED:
                 raise ValueError(
-                    f"envs {np.flatnonzero(self._ended).tolist()} have ended and autoreset is "
+                    f"envs {restart.tolist()} have ended and autoreset is "
                     "disabled; reset them with reset(options={'reset_mask': mask})"
                 )
             # NEXT_STEP: these envs reset now; stepping their fresh state keeps step() valid
             # everywhere, and their outputs are overwritten below.
-            restart = np.flatnonzero(self._ended)
             fresh = self._reset_rows(self._state, restart)
             self._state = replace_rows(self._state, restart, fresh)
 
@@ -449,8 +452,8 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             truncated[restart] = False
             done[restart] = False
 
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            ended = np.flatnonzero(done)
+        ended = done.nonzero()[0] if self.autoreset_mode == AutoresetMode.SAME_STEP else ()
+        if len(ended):
             # Only the ended rows of final_obs are meaningful, so only they are copied (a full
             # copy of a large batch, e.g. Pong's 15 MB at 1024 envs, would dominate the step).
             final_obs = np.empty_like(obs)

@@ -120,8 +120,8 @@ class BatchRandom:
 
     def uniform(self, size: tuple[int, ...] = (), low: float = 0.0, high: float = 1.0) -> np.ndarray:
         """Float64 uniform on [low, high), shape ``(num_envs, *size)``."""
-        u = (self.bits(size) >> _S11).astype(np.float64)
-        u *= (high - low) / (1 << 53)
+        # The product converts the 53-bit integers to float64 exactly, as astype would, in one call.
+        u = (self.bits(size) >> _S11) * ((high - low) / (1 << 53))
         if low != 0.0:
             u += low
         return u
