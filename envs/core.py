@@ -74,19 +74,29 @@ _MALLOC_TUNED: bool | None = None
 # State helpers: pure functions over frozen dataclasses of batched arrays.
 
 
+# Columns of at most this many bytes are copied rather than proven unshared: walking the owners
+# of every array in reach costs more than copying a small column (CartPole at batch 64: 4 us of
+# owner walks against five 256-byte copies).
+SMALL_COLUMN_BYTES = 1 << 14
+
+
 def replace_rows(state: Any, index: np.ndarray, rows: Any, in_place_unless_shared_with: tuple = ()) -> Any:
     """``state`` with its batch rows ``index`` taken from ``rows``.
 
     Columns are copied first. With ``in_place_unless_shared_with`` (the state ``state`` was
     stepped from, and the arrays already handed out: reward, flags, observation), a column
-    whose memory belongs to none of them is a fresh array of the kernel's step and is written
-    in place instead.
+    larger than ``SMALL_COLUMN_BYTES`` whose memory belongs to none of them is a fresh array of
+    the kernel's step and is written in place instead.
     """
-    in_place = bool(in_place_unless_shared_with)
-    shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)} if in_place else set()
+    shared = None
     updates = {}
     for name, column in vars(state).items():
-        if not in_place or _owner(column) in shared:
+        if in_place_unless_shared_with and column.nbytes > SMALL_COLUMN_BYTES:
+            if shared is None:
+                shared = {_owner(a) for x in in_place_unless_shared_with for a in _arrays(x)}
+            if _owner(column) in shared:
+                column = column.copy()
+        else:
             column = column.copy()
         column[index] = getattr(rows, name)
         updates[name] = column
@@ -220,20 +230,26 @@ class Task(abc.ABC):
             raise ValueError(
                 f"{self.gymnax_id}: actions must have shape ({num_envs},), got shape {array.shape}"
             )
-        if not np.issubdtype(array.dtype, np.integer):
-            raise ValueError(
-                f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
-                f"got dtype {array.dtype}"
-            )
+        # int64 (the runner's and numpy's default integers) is checked without a copy or a
+        # dtype lookup; any other integer type is converted first.
+        checked = array if array.dtype == np.int64 else None
+        if checked is None:
+            if not np.issubdtype(array.dtype, np.integer):
+                raise ValueError(
+                    f"{self.gymnax_id}: actions must be integers in [0, {self.num_actions}), "
+                    f"got dtype {array.dtype}"
+                )
+            # uint64 values past int64's range wrap to negatives here, and fail below.
+            checked = array.astype(np.int64)
         # One comparison catches both ends: negatives wrap to huge unsigned values.
-        bad = array.astype(np.uint64, copy=False) >= self.num_actions
-        if bad.any():
+        bad = checked.view(np.uint64) >= self.num_actions
+        if np.count_nonzero(bad):  # a third of ``bad.any()``'s cost at small batches
             where = int(np.flatnonzero(bad)[0])
             raise ValueError(
                 f"{self.gymnax_id}: action {array[where]} (env {where}) is outside the action "
                 f"space; valid actions are 0..{self.num_actions - 1}"
             )
-        return array.astype(np.int64, copy=False)
+        return checked
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -333,6 +349,8 @@ class TaskEnv(gym.Env):
     ``truncated`` (the time limit is part of the task, as in Gymnax); call ``reset`` then.
 
     Env 0 of a ``TaskVectorEnv`` reset with the same seed follows the same trajectory.
+    ``step`` returns the reward as a Python ``float`` and the flags as Python ``bool`` (the
+    vector env returns arrays of the task's dtypes).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -369,7 +387,9 @@ class TaskEnv(gym.Env):
         terminated, truncated = self.task.flags(terminated, truncated)
         self._ended = bool(terminated[0] or truncated[0])
         obs = self.task.observe(self._state)[0]
-        return obs, reward[0], bool(terminated[0]), bool(truncated[0]), {}
+        # Python scalars, as Gymnasium's own envs return them: SB3's checker rejects a numpy
+        # float32 reward. float32 -> float is exact, so the value is env 0's of a batch.
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), {}
 
     @property
     def state(self) -> Any:
@@ -510,16 +530,19 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError(f"{self.task.gymnax_id}: call reset() before step()")
         task = self.task
         actions = task.check_actions(actions, self.num_envs)
-        restart = None
-        if self._ended.any():
+        # The rows that ended, by ``nonzero`` on the flags: one call instead of ``any`` then
+        # ``flatnonzero``, a tenth of the cost at small batches (measured: 0.2 us against 1.8 us).
+        restart = self._ended.nonzero()[0]
+        if len(restart) == 0:
+            restart = None
+        else:
             if self.autoreset_mode == AutoresetMode.DISABLED:
                 raise ValueError(
-                    f"envs {np.flatnonzero(self._ended).tolist()} have ended and autoreset is "
+                    f"envs {restart.tolist()} have ended and autoreset is "
                     "disabled; reset them with reset(options={'reset_mask': mask})"
                 )
             # NEXT_STEP: these envs reset now; stepping their fresh state keeps step() valid
             # everywhere, and their outputs are overwritten below.
-            restart = np.flatnonzero(self._ended)
             fresh = self._reset_rows(self._state, restart)
             self._state = replace_rows(self._state, restart, fresh)
 
@@ -539,8 +562,8 @@ class TaskVectorEnv(gym.vector.VectorEnv):
             truncated[restart] = False
             done[restart] = False
 
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            ended = np.flatnonzero(done)
+        ended = done.nonzero()[0] if self.autoreset_mode == AutoresetMode.SAME_STEP else ()
+        if len(ended):
             # Only the ended rows of final_obs are meaningful, so only they are copied (a full
             # copy of a large batch, e.g. Pong's 15 MB at 1024 envs, would dominate the step).
             final_obs = np.empty_like(obs)
