@@ -84,10 +84,15 @@ def job_agent_name(job: dict[str, Any]) -> str:
     return agent_name(job["algo"], clip) if clip is not None else job["algo"]
 
 
-# The paper's main comparison: PPO at c = 0.1, 0.2, 0.4 and Ensemble-ECPPO at c = 0.1, 0.2.
+# The paper's comparison: PPO at c = 0.1, 0.2, 0.4, Ensemble-ECPPO at c = 0.1, 0.2 (section 6)
+# and Laplace-ECPPO at c = 0.2 (appendix Figure 3).
 SUITES: dict[str, tuple[str, ...]] = {
-    "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2"),
+    "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2", "laplace-ecppo-c0.2"),
 }
+# The leaderboard's paper tier: the tasks whose paper budget is at most 200 PPO updates, the ones
+# a small CPU trains at the full protocol (the other eleven have 1220 updates, several MinAtar).
+PAPER_TIER_TASKS = ("CartPole-v1", "Catch-bsuite", "UmbrellaChain-bsuite", "DiscountingChain-bsuite",
+                    "FourRooms-misc", "GaussianBandit-misc")
 PAPER_SEEDS = 20
 # Rough cost of one update relative to PPO's, for the time-left estimate only.
 COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0}

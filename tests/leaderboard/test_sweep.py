@@ -11,6 +11,7 @@ from ebo_bench import cli
 from ebo_bench.results import ResultsStore
 from ebo_bench.runner import train
 from ebo_bench.sweep import (
+    PAPER_TIER_TASKS,
     Cell,
     SweepAgent,
     cell_state,
@@ -35,8 +36,9 @@ def curves_of(store, job_id):
 def test_paper_suite_plan_and_budget_scale():
     cells = plan()
     assert {c.budget_scale for c in cells} == {1.0} and {c.budget_scale for c in plan(budget_scale=0.1)} == {0.1}
-    assert len(cells) == 5 * 17 and {len(c.seeds) for c in cells} == {20}
-    assert [c.agent.name for c in cells[::17]] == ["ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2"]
+    assert len(cells) == 6 * 17 and {len(c.seeds) for c in cells} == {20}
+    assert [c.agent.name for c in cells[::17]] == ["ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2",
+                                                   "laplace-ecppo-c0.2"]
     assert {c.agent.settings["clip_eps"] for c in cells} == {0.1, 0.2, 0.4}
     assert cells[0].env == "CartPole-v1" and cells[0].total_timesteps == 1_639_344  # the paper's, exactly
     assert scaled_total_timesteps("CartPole-v1", 0.1) == 20 * UPDATE
@@ -52,6 +54,16 @@ def test_paper_suite_plan_and_budget_scale():
     with pytest.raises(ValueError, match="unknown task 'Pong'"):
         plan(envs=["Pong"])
     assert cli.main(["sweep", "--envs", "Catch-bsuite", "--budget-scale", "0.01", "--db", "/nonexistent/x.db"]) == 2
+
+
+def test_paper_tier_tasks_are_those_of_at_most_200_paper_updates():
+    # The budgets as the paper's notebook states them (short_axis), in updates of 64 x 128 steps.
+    paper = {"CartPole-v1": 200, "DiscountingChain-bsuite": 200, "FourRooms-misc": 100, "Catch-bsuite": 50,
+             "UmbrellaChain-bsuite": 50, "GaussianBandit-misc": 50}
+    assert set(PAPER_TIER_TASKS) == set(paper)
+    cells = plan(envs=PAPER_TIER_TASKS)
+    assert {c.env: c.num_updates for c in cells} == paper and len(cells) == 6 * 6
+    assert all(c.total_timesteps == int(1e7 * paper[c.env] / 1220) for c in cells)
 
 
 def test_skip_resume_failure_and_concurrent_workers(tmp_path, capsys):
