@@ -19,19 +19,22 @@ SEEDS = [0, 1, 2]
 UPDATES = {"CartPole-v1": 4, "Catch-bsuite": 1}  # 0.02 of the paper's 200 and 50
 
 
-def fixture_database(path) -> None:
-    """Finished jobs with synthetic curves (no training): every agent on both tasks, 3 seeds."""
+def fixture_database(path, tasks=TASKS, updates=UPDATES, nan_run: bool = False) -> None:
+    """Finished jobs with synthetic curves (no training): every agent on every task, 3 seeds;
+    ``nan_run``: seed 2 of ppo-c0.4 on the first task is NaN at its last update."""
     with ResultsStore(path) as store:
-        for t, (env, (start, end)) in enumerate(TASKS.items()):
+        for t, (env, (start, end)) in enumerate(tasks.items()):
             for a, (name, (algo, clip)) in enumerate(AGENTS.items()):
                 config = {"algo": algo, "env": env, "env_kwargs": {}, "gymnax_compat": "0.0.x",
-                          "agent": {"clip_eps": clip, "total_timesteps": UPDATES[env] * 8192}}
+                          "agent": {"clip_eps": clip, "total_timesteps": updates[env] * 8192}}
                 job_id, run_ids = store.create_job(
                     algo, env, SEEDS, config, f"hash-{name}-{env}", {"device": "cpu", "torch_threads": 1},
-                    UPDATES[env], {"package_version": "0.1.0", "git_revision": "abc", "torch_version": "2.x"})
-                for u in range(UPDATES[env]):
-                    level = start + (end - start) * (u + 1) / UPDATES[env] * (1 + 0.1 * a)
+                    updates[env], {"package_version": "0.1.0", "git_revision": "abc", "torch_version": "2.x"})
+                for u in range(updates[env]):
+                    level = start + (end - start) * (u + 1) / updates[env] * (1 + 0.1 * a)
                     noise = np.array([0.0, 1.0, -1.0]) * 0.05 * abs(end - start) * (1 + t)
+                    if nan_run and t == 0 and name == "ppo-c0.4" and u == updates[env] - 1:
+                        noise[2] = np.nan
                     store.record_update(job_id, run_ids, u, {
                         "paper_metric": level + noise, "env_steps": np.full(3, (u + 1) * 8192),
                         "elapsed_s": np.full(3, 0.5 * (u + 1)),
@@ -57,16 +60,19 @@ def test_regenerated_identically_from_database_and_export(tmp_path):
     assert digest(first) == digest(again)
     generate(from_csv=first / "results.csv", out=export, reps=100)
     assert digest(export) == digest(first)  # the committed export regenerates the same leaderboard
-    assert {"README.md", "results.csv", "cells.csv", "random_policy.csv", "figures/learning_curves.png",
-            "figures/regret.png", "figures/aggregates.png", "figures/performance_profile.png"} <= set(digest(first))
+    assert {"README.md", "index.html", "results.csv", "cells.csv", "random_policy.csv", "random_policy_curve.csv",
+            "figures/learning_curves.png", "figures/regret.png", "figures/aggregates.png",
+            "figures/performance_profile.png"} <= set(digest(first))
 
     readme = (first / "README.md").read_text()
     assert "1e+06" not in readme and "1000000" not in readme  # the unfinished job is left out
-    assert readme.count("budget scale 0.02 of the paper's budgets") >= 4  # every table states its tier
+    assert readme.count("**CPU tier**: budget scale 0.02 of the paper's budgets") >= 4  # every table: its tier
     assert "seeds 0-2 (3 per cell)" in readme
     assert "| CartPole-v1 | **ecppo-c0.2** |" in readme  # the steepest synthetic curve is the best
-    assert "| CartPole-v1 | 500 " not in readme and "analytic: 500 steps balanced" in readme
-    assert "| ecppo-c0.2 | ppo-c0.2 | 1.000 [1.000, 1.000] |" in readme  # every run of ecppo-c0.2 is higher
+    assert "| CartPole-v1 | 500 " not in readme and "analytic optimum: 500 steps balanced" in readme
+    # every run of ecppo-c0.2 is higher, on both kinds of score
+    assert "| ecppo-c0.2 | ppo-c0.2 | 1.000 [1.000, 1.000] | 1.000 [1.000, 1.000] |" in readme
+    assert "None: every run's curve is finite at every update." in readme
     curves, cells = load_database(db)
     assert len(curves) == len(AGENTS) * len(SEEDS) * sum(UPDATES.values())
     assert sorted(set(cells["budget_scale"])) == [0.02]
@@ -107,6 +113,7 @@ def test_export_regenerates_elsewhere_from_its_own_random_returns(tmp_path, monk
         raise AssertionError(f"random policy of {env} measured again")
 
     monkeypatch.setattr(lb, "random_policy_return", unavailable)
+    monkeypatch.setattr(lb, "random_policy_curve", unavailable)
     elsewhere = tmp_path / "elsewhere"
     generate(from_csv=first / "results.csv", out=elsewhere, reps=50, figures=False)
     assert digest(elsewhere) == digest(first)
@@ -145,3 +152,20 @@ def test_jobs_of_one_configuration_pool_their_seeds(tmp_path):
     curves, cells = load_database(db)
     assert cells["seeds"].tolist() == ["0-3"] and cells["num_seeds"].tolist() == [4]
     assert curves.sort_values("seed")["paper_metric"].tolist() == [0.1, 0.1, 0.5, 0.5]
+
+
+def test_paper_tier_and_a_nan_run_in_the_tables(tmp_path):
+    """Full budgets make the paper tier; a run that is NaN at its last update is listed, its cell
+    is n/a (not its other seeds' mean) and its task leaves the aggregates."""
+    db = tmp_path / "paper.db"
+    tasks = {"Catch-bsuite": (-0.6, 0.4), "GaussianBandit-misc": (-50.0, -40.0)}
+    fixture_database(db, tasks, {"Catch-bsuite": 50, "GaussianBandit-misc": 50}, nan_run=True)
+    out = tmp_path / "paper-tier"
+    generate(db=db, out=out, reps=50, figures=False)
+    readme = (out / "README.md").read_text()
+    assert "**Paper tier**: the paper's full budgets" in readme
+    assert "| ppo-c0.4 | Catch-bsuite | 2 | 1 | 50 |" in readme  # agent, task, seed, NaN updates, first at
+    assert "| Catch-bsuite | ppo-c0.4 | n/a ± n/a | n/a ± n/a | 0-2 (1 NaN) |" in readme
+    assert "Over 1 tasks (GaussianBandit-misc); left out: Catch-bsuite." in readme
+    page = (out / "index.html").read_text()
+    assert 'data-task="Catch-bsuite" data-agent="ppo-c0.4"' in page and "(1 NaN)" in page
