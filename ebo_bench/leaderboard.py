@@ -50,6 +50,7 @@ KNOWN_BEST: dict[str, tuple[float, str]] = {
 CURVE_BOUND_FIELDS = ("env", "gymnax_compat", "env_kwargs", "method", "updates", "random_mean", "random_mean_se")
 CURVE_METHOD = ("uniform-random actions, 64 envs reset with seed 0, actions from numpy default_rng(0), the paper "
                 "metric over the cells' updates of 128 steps")
+NOT_MEASURED = "the random policy's curve was not measured: the task's data was missing where this was first generated"
 BEST_AGENT = "best agent in this table"
 # The baseline family of each challenger family, by the job's algo: a challenger is compared with
 # every agent of its baseline's family and paired with the one of the same settings (clip range).
@@ -317,10 +318,11 @@ def random_policy_curve(env: str, updates: int, env_kwargs: dict[str, Any] | Non
     return st.mean_and_standard_error(per_env / updates)
 
 
-def random_curves(cells: Any, caches: Sequence[Path]) -> tuple[Any, dict[str, str]]:
+def random_curves(cells: Any, caches: Sequence[Path], measure: bool = True) -> tuple[Any, dict[str, str]]:
     """The random policy's mean over training of every task in ``cells`` at its cells' number of
-    updates, reusing rows from ``caches`` (random_policy_curve.csv files); and, per task that could
-    not be measured (its data missing, or its agents trained for different budgets), why."""
+    updates, reusing rows from ``caches`` (random_policy_curve.csv files) and measuring the others
+    if ``measure``; and, per task without one (its data missing where it was generated, its agents
+    trained for different budgets), why."""
     import pandas as pd
 
     found = [pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
@@ -339,10 +341,13 @@ def random_curves(cells: Any, caches: Sequence[Path]) -> tuple[Any, dict[str, st
         if len(hit):
             rows.append({k: hit.iloc[0][k] for k in CURVE_BOUND_FIELDS})
             continue
+        if not measure:  # it was measured when the export was written, or its data was missing there
+            missing[env] = NOT_MEASURED
+            continue
         try:
             mean, error = random_policy_curve(env, updates, json.loads(kwargs or "{}"), compat or "0.0.x")
-        except FileNotFoundError as error:  # a task's data (MNIST) is missing here: say so in the tables
-            missing[env] = f"the random policy's curve was not measured ({type(error).__name__}: its data is missing)"
+        except FileNotFoundError:  # a task's data (MNIST) is missing here: say so in the tables
+            missing[env] = NOT_MEASURED
             continue
         rows.append({"env": env, "gymnax_compat": compat, "env_kwargs": kwargs, "method": CURVE_METHOD,
                      "updates": updates, "random_mean": mean, "random_mean_se": error})
@@ -892,13 +897,15 @@ def draw_figures(curves: Any, frames: dict[str, Any], out: Path) -> list[Path]:
             if math.isnan(r.relative_regret):
                 ax.text(i, 0.05, "undefined", rotation=90, ha="center", va="bottom", fontsize=7, color="dimgray")
                 continue
-            value = min(r.relative_regret, top)
+            value = min(max(r.relative_regret, -top), top)
             ax.bar(i, value, color=colours[r.best_baseline], width=0.7)
             if not math.isnan(r.low):
-                ax.errorbar(i, value, yerr=[[max(value - min(r.low, top), 0)], [max(min(r.high, top) - value, 0)]],
-                            color="black", lw=0.8, capsize=2)
-            if r.relative_regret > top:
-                ax.text(i, top, f"{r.relative_regret:.1f}", ha="center", va="bottom", fontsize=7)
+                low, high = min(max(r.low, -top), top), min(max(r.high, -top), top)
+                ax.errorbar(i, value, yerr=[[max(value - low, 0)], [max(high - value, 0)]], color="black", lw=0.8,
+                            capsize=2)
+            if abs(r.relative_regret) > top:
+                ax.text(i, value, f"{r.relative_regret:.1f}", ha="center", va="bottom" if value > 0 else "top",
+                        fontsize=7)
         handles = [matplotlib.patches.Patch(color=colours[g], label=g) for g in groups]
         ax.legend(handles=handles, title="best baseline", fontsize=7, title_fontsize=7, loc="upper left",
                   bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside the axes: it covers no bar
@@ -906,7 +913,7 @@ def draw_figures(curves: Any, frames: dict[str, Any], out: Path) -> list[Path]:
         ax.set_xticks(range(len(data)), data["env"], rotation=60, ha="right", fontsize=7)
         ax.set_ylabel(f"R({FIGURE5[0]}) / R({FIGURE5[1]})")
         low_edge = min(0.0, float(np.nanmin(np.append(data["low"].to_numpy(), data["relative_regret"].to_numpy()))))
-        ax.set_ylim(max(low_edge, -top) - 0.1, top + 0.3)
+        ax.set_ylim(max(low_edge, -top) - 0.4, top + 0.3)
         ax.set_title(f"Relative regret (lower is better), 95% bootstrap CIs over seeds\n{tier}", fontsize=8)
         fig.tight_layout()
         path = out / "regret.png"
@@ -984,8 +991,11 @@ def generate(db: str | Path | None = None, from_csv: str | Path | None = None, o
     # An export carries its measured random-policy bounds: regenerating from it needs no env.
     here = [Path(from_csv).parent] if from_csv is not None else []
     randoms = random_returns(cells, [d / "random_policy.csv" for d in here] + [out / "random_policy.csv"])
-    curve_bounds, curve_missing = random_curves(cells, [d / "random_policy_curve.csv" for d in here]
-                                                + [out / "random_policy_curve.csv"])
+    # From an export that carries its curve bounds nothing is measured: the same page anywhere,
+    # whatever task data (MNIST) this machine has.
+    curve_caches = [d / "random_policy_curve.csv" for d in here]
+    measure = not any(c.is_file() for c in curve_caches)
+    curve_bounds, curve_missing = random_curves(cells, curve_caches + [out / "random_policy_curve.csv"], measure)
     readme, frames = build_readme(curves, cells, randoms, reps, figures, curve_bounds, curve_missing)
     written = []
     figure_paths = draw_figures(curves, frames, out / "figures") if figures else []
