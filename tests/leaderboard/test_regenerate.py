@@ -169,3 +169,6 @@ def test_paper_tier_and_a_nan_run_in_the_tables(tmp_path):
     assert "Over 1 tasks (GaussianBandit-misc); left out: Catch-bsuite." in readme
     page = (out / "index.html").read_text()
     assert 'data-task="Catch-bsuite" data-agent="ppo-c0.4"' in page and "(1 NaN)" in page
+    again = tmp_path / "again"
+    generate(from_csv=out / "results.csv", out=again, reps=50, figures=False)
+    assert digest(again) == digest(out)  # the tier regenerates from its export, NaN and all
