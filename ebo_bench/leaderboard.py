@@ -675,7 +675,9 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
 
     # per task
     lines += ["## Per task", "", tier + ".", "",
-              "**Bold** marks the best agent of a task by mean over training; ★ the best final score.", ""]
+              "**Bold** marks the best agent of a task by mean over training; ★ the best final score. Seeds: the "
+              "cell's seeds (with how many are NaN runs); budget: updates x env steps per update, per seed; wall s: "
+              "the cell's training wall time in seconds, all its seeds at once.", ""]
     rows = []
     for env in envs:
         part = summary[summary["env"] == env].set_index("agent")
