@@ -41,7 +41,9 @@ function filterTables() {
   const agent = document.getElementById("agent-filter").value;
   let shown = 0;
   document.querySelectorAll("table.filterable tbody tr").forEach(r => {
-    const ok = (!task || r.dataset.task === task) && (!agent || r.dataset.agent === agent);
+    // a row without a task (an aggregate over tasks) is kept by the task filter, and so for agents
+    const ok = (!task || r.dataset.task === undefined || r.dataset.task === task)
+      && (!agent || r.dataset.agent === undefined || r.dataset.agent === agent);
     r.hidden = !ok;
     shown += ok;
   });

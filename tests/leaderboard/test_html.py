@@ -60,8 +60,13 @@ def test_sorting_and_filtering(page):
     assert finals == sorted(finals, reverse=True) and finals != [r[2] for r in per_task_rows(rendered(page))]
     rows = per_task_rows(rendered(page, "?sort=final&dir=asc"))
     assert [r[2] for r in rows] == sorted(finals)
-    shown = [r for r in per_task_rows(rendered(page, "?task=Catch-bsuite&agent=ecppo-c0.2")) if r[3]]
+    dom = rendered(page, "?task=Catch-bsuite&agent=ecppo-c0.2")
+    shown = [r for r in per_task_rows(dom) if r[3]]
     assert [(t, a) for t, a, *_ in shown] == [("Catch-bsuite", "ecppo-c0.2")]
+    # The aggregates are over tasks: a task filter keeps them, the agent filter picks its row.
+    aggregate = re.search(r'<table id="aggregate-final".*?</table>', dom, re.S).group(0)
+    assert len(re.findall(r"<tr data-agent=\"ecppo-c0.2\">", aggregate)) == 1
+    assert aggregate.count(" hidden") == 4  # the other four agents
 
 
 def test_a_missing_figure_is_seen(page):
