@@ -443,7 +443,8 @@ def normalisation_bounds(summary: Any, randoms: Any, curve_bounds: Any | None = 
                        usable_mean=clearly_above(high_m, low_m, low_m_se), mean_note="")
         else:
             row.update(low_mean=math.nan, low_mean_se=math.nan, high_mean=math.nan, high_mean_source="",
-                       usable_mean=False, mean_note=curve_missing.get(env, "every run NaN"))
+                       usable_mean=False, mean_note=curve_missing.get(env) or (
+                           "every run NaN" if best_mean is None else "no random-policy curve measured"))
         rows.append(row)
     return pd.DataFrame(rows)
 
