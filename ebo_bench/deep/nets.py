@@ -182,7 +182,7 @@ class StackedConvNet(nn.Module):
         x = x.float().permute(1, 0, 4, 2, 3)  # [B, S, C, H, W]
         x = x.unsqueeze(2).expand(B, S, M, *x.shape[2:]).reshape(B, S * M * x.shape[2], *x.shape[3:])
         h = torch.relu_(nn.functional.conv2d(x, self.conv_w, self.conv_b, groups=S * M))  # [B, S*M*16, h, w]
-        h = h.view(B, S * M, -1).transpose(0, 1)  # [S*M, B, flat]
+        h = h.reshape(B, S * M, -1).transpose(0, 1)  # [S*M, B, flat] (reshape: conv2d may return channels-last)
         h = torch.relu_(torch.baddbmm(self.b1, h, self.w1))
         return torch.baddbmm(self.b2, h, self.w2).view(S, M, B, -1)
 

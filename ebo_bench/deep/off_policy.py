@@ -46,7 +46,8 @@ ITERATION_STEPS = 64 * 128  # env steps per seed per iteration: PPO's update, th
 class ValueConfig:
     """Settings of the shared loop; each agent file gives its defaults per task family."""
 
-    total_timesteps: int = 1_000_000  # per seed; iterations = total // 8192
+    total_timesteps: int = 1_000_000  # per seed; iterations = total // iteration_steps
+    iteration_steps: int = ITERATION_STEPS  # env steps per seed per curve row (8192: the paper's x-axis)
     num_envs: int = 1  # per seed
     network: str = "auto"  # "mlp", "conv" (MinAtar torso) or "auto" (conv for image observations)
     hidden_size: int = 64
@@ -78,7 +79,7 @@ class ValueConfig:
     bootstrap_truncation: bool = False  # a time limit bootstraps from its final observation
 
     def __post_init__(self) -> None:
-        positive = ("total_timesteps", "num_envs", "hidden_size", "ensemble_size", "batch_size",
+        positive = ("total_timesteps", "iteration_steps", "num_envs", "hidden_size", "ensemble_size", "batch_size",
                     "replay_capacity", "train_every", "target_period", "n_step")
         for name in positive:
             value = getattr(self, name)
@@ -101,11 +102,12 @@ class ValueConfig:
             raise ValueError(f"mask_prob must be in (0, 1], got {self.mask_prob!r}")
         if not _finite(self.target_tau) or not 0 < self.target_tau <= 1:
             raise ValueError(f"target_tau must be in (0, 1], got {self.target_tau!r}")
-        if self.total_timesteps < ITERATION_STEPS:
+        if self.total_timesteps < self.iteration_steps:
             raise ValueError(f"total_timesteps={self.total_timesteps} is less than one iteration "
-                             f"({ITERATION_STEPS} env steps per seed)")
-        if ITERATION_STEPS % self.num_envs:
-            raise ValueError(f"num_envs={self.num_envs} must divide the {ITERATION_STEPS} env steps of an iteration")
+                             f"({self.iteration_steps} env steps per seed)")
+        if self.iteration_steps % self.num_envs:
+            raise ValueError(f"num_envs={self.num_envs} must divide the {self.iteration_steps} env steps of an "
+                             "iteration (iteration_steps)")
         if self.replay_capacity < self.batch_size:
             raise ValueError(f"replay_capacity={self.replay_capacity} is smaller than batch_size={self.batch_size}")
         if self.replay_capacity < self.num_envs:
@@ -121,7 +123,7 @@ class ValueConfig:
 
     @property
     def num_updates(self) -> int:  # the runner's name for iterations
-        return self.total_timesteps // ITERATION_STEPS
+        return self.total_timesteps // self.iteration_steps
 
     def replace(self, **changes: Any) -> ValueConfig:
         """A copy with ``changes`` (converted to each field's type); an unknown name or a value of
@@ -179,7 +181,7 @@ class ValueAgent(abc.ABC):
         self.obs_shape = tuple(self.env.single_observation_space.shape)
         self.num_actions = int(self.env.single_action_space.n)
         self.binary_obs = bool(task.binary_observation)
-        self.steps_per_update = ITERATION_STEPS
+        self.steps_per_update = c.iteration_steps
         self.num_updates = c.num_updates
         self.update_index = 0  # iterations completed
         self.gradient_updates = 0
@@ -286,7 +288,7 @@ class ValueAgent(abc.ABC):
 
     def _collect(self) -> dict[str, np.ndarray]:
         c, S, E, K = self.config, self.num_seeds, self.config.num_envs, self.config.ensemble_size
-        T = ITERATION_STEPS // E
+        T = c.iteration_steps // E
         act = uniforms(self.generators["actions"], (3, T, E))  # coin, random action, tie-break
         members = uniforms(self.generators["members"], (T, E)) if c.thompson else None
         # Updates this iteration, known in advance: their minibatch uniforms are drawn up front.

@@ -61,6 +61,12 @@ def bootstrap_values(evaluate: Tensor, select: Tensor) -> Tensor:
     return evaluate.gather(-1, select.argmax(-1, keepdim=True))[..., 0]
 
 
+def expected_values(evaluate: Tensor, policy: Tensor) -> Tensor:
+    """``sum_a pi(a | s') Q_eval(s', a)``: the bootstrap of policy evaluation (expected SARSA);
+    ``policy`` broadcasts against ``evaluate`` [S, K, B, A]."""
+    return (evaluate * policy).sum(-1)
+
+
 def td_target(rewards: Tensor, discounts: Tensor, bootstrap: Tensor) -> Tensor:
     """``y = r + discount * bootstrap``: the one-step (or n-step, with the n-step reward sum and
     ``gamma^n``) Bellman target. ``discounts`` is 0 where the episode terminated (no bootstrap),
