@@ -45,7 +45,11 @@ import numpy as np
 
 DEFAULT_PATH = Path("results") / "ebo_bench.db"
 APPLICATION_ID = 0x45424F42  # "EBOB"
-SCHEMA_VERSION = 2  # 2: jobs.diverged_update, jobs.diverged_reason and the status diverged
+# 2: jobs.diverged_update, jobs.diverged_reason and the status diverged; 3: the value-based agents'
+# curve columns (td_loss, q_mean, epsilon, eval_return, gradient_updates)
+SCHEMA_VERSION = 3
+VALUE_COLUMNS = (("td_loss", "REAL"), ("q_mean", "REAL"), ("epsilon", "REAL"), ("eval_return", "REAL"),
+                 ("gradient_updates", "INTEGER"))
 BUSY_TIMEOUT_S = 600.0  # a writer waits this long for another's lock (a sweep's workers queue on it)
 JOB_STATUSES = ("running", "interrupted", "failed", "finished", "diverged")
 
@@ -54,6 +58,7 @@ CURVE_COLUMNS: tuple[str, ...] = (
     "env_steps", "paper_metric", "episode_return_mean", "episodes_finished",
     "policy_loss", "value_loss", "entropy", "total_loss", "grad_norm", "approx_kl",
     "clip_fraction", "uncertainty_mean", "clip_range_mean", "learning_rate", "elapsed_s",
+    *(name for name, _ in VALUE_COLUMNS),
 )
 
 SCHEMA = """
@@ -112,6 +117,11 @@ CREATE TABLE curves (
     learning_rate REAL,
     elapsed_s REAL,
     extra TEXT,
+    td_loss REAL,                   -- value-based agents: mean TD loss over the iteration's updates
+    q_mean REAL,                    -- mean Q(s, a) of the minibatches
+    epsilon REAL,                   -- exploration epsilon at the iteration's end
+    eval_return REAL,               -- mean return of the greedy evaluation episodes
+    gradient_updates INTEGER,       -- gradient updates so far
     PRIMARY KEY (run_id, update_index)
 ) WITHOUT ROWID;
 CREATE TABLE checkpoints (
@@ -393,6 +403,9 @@ def _migrate(conn: sqlite3.Connection, version: int) -> None:
     if version < 2:
         conn.execute("ALTER TABLE jobs ADD COLUMN diverged_update INTEGER")
         conn.execute("ALTER TABLE jobs ADD COLUMN diverged_reason TEXT")
+    if version < 3:
+        for name, kind in VALUE_COLUMNS:
+            conn.execute(f"ALTER TABLE curves ADD COLUMN {name} {kind}")
     conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
 

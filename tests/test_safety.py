@@ -13,7 +13,7 @@ import pytest
 
 from ebo_bench import cli
 from ebo_bench.agents import AGENTS
-from ebo_bench.results import APPLICATION_ID, SCHEMA_VERSION, ResultsStore, ResultsStoreError
+from ebo_bench.results import APPLICATION_ID, SCHEMA_VERSION, VALUE_COLUMNS, ResultsStore, ResultsStoreError
 from ebo_bench.runner import DivergedError, ResumeError, train
 from tests.test_checkpoint import malicious_blobs
 
@@ -111,6 +111,8 @@ def test_a_version_1_database_is_upgraded_on_write_and_left_alone_on_read(tmp_pa
         small_train(store, updates=1)
         store.conn.execute("ALTER TABLE jobs DROP COLUMN diverged_update")
         store.conn.execute("ALTER TABLE jobs DROP COLUMN diverged_reason")
+        for name, _ in VALUE_COLUMNS:
+            store.conn.execute(f"ALTER TABLE curves DROP COLUMN {name}")
         store.conn.execute("PRAGMA user_version = 1")
         store.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     content = path.read_bytes()
@@ -118,8 +120,9 @@ def test_a_version_1_database_is_upgraded_on_write_and_left_alone_on_read(tmp_pa
         assert store.jobs()[0]["status"] == "finished" and "diverged_update" not in store.jobs()[0]
     assert path.read_bytes() == content
     with ResultsStore(path) as store:
-        assert store.conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
+        assert store.conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 3
         assert store.jobs()[0]["diverged_update"] is None
+        assert store.curve(store.run_ids(store.jobs()[0]["job_id"])[0])[0]["td_loss"] is None
 
 
 def test_a_training_waits_minutes_for_another_writers_lock(tmp_path):

@@ -218,7 +218,8 @@ def test_conv_net_members_are_independent_networks():
     assert out.shape == (2, 3, 5, 6)
     # Seed 1, member 2 by hand with torch's own layers.
     g, C = 1 * 3 + 2, 16
-    conv = torch.nn.functional.conv2d(x[1].permute(0, 3, 1, 2), net.conv_w[g * C:(g + 1) * C], net.conv_b[g * C:(g + 1) * C])
+    weight, bias = net.conv_w[g * C:(g + 1) * C], net.conv_b[g * C:(g + 1) * C]
+    conv = torch.nn.functional.conv2d(x[1].permute(0, 3, 1, 2), weight, bias)
     h = torch.relu(torch.relu(conv).reshape(5, -1) @ net.w1[g] + net.b1[g])
     torch.testing.assert_close(out[1, 2], h @ net.w2[g] + net.b2[g])
     one = StackedConvNet(1, 1, (10, 10, 4), 6)  # one network: no group copy, a channels-last input
