@@ -50,6 +50,10 @@ class BootDQN(DQN):
     Thompson-sampled member per episode: all of it lives in the shared pieces, configured here."""
 
 
+def default_config(name: str, task_id: str) -> ValueConfig:
+    return config_for_task(DEFAULTS, task_id, {})
+
+
 def bootdqn(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
             device: str = "cpu") -> BootDQN:
     """BootDQN with randomized priors, bsuite's defaults (K = 10)."""

@@ -91,6 +91,12 @@ class DQN(ValueAgent):
         return losses.mean(2).sum(1), {"q_mean": q_sa.detach().mean((1, 2))}
 
 
+def default_config(name: str, task_id: str) -> ValueConfig:
+    """``dqn``'s or ``double-dqn``'s configuration on ``task_id`` with no overrides."""
+    overrides = {"target_selection": "online"} if name == "double-dqn" else {}
+    return config_for_task(DEFAULTS, task_id, overrides)
+
+
 def dqn(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
         device: str = "cpu") -> DQN:
     """DQN with bsuite's (or, on MinAtar, the MinAtar paper's) defaults."""

@@ -529,6 +529,11 @@ def sample_categorical(probs: Tensor, uniforms: Tensor) -> Tensor:
 # Factories named in ebo_bench's agent registry.
 
 
+def default_config(name: str, task_id: str) -> PPOConfig:
+    """The configuration agent ``name`` gets with no overrides (the same on every task)."""
+    return {"ppo": PPO_CONFIG, "ecppo": ECPPO_CONFIG, "laplace-ecppo": LAPLACE_ECPPO_CONFIG}[name]
+
+
 def ppo(make_env: Callable[[int], Any], seeds: Sequence[int], overrides: dict[str, Any] | None = None,
         device: str = "cpu") -> PPOAgent:
     """PPO with the paper's configuration (``clip_eps`` 0.2; the baselines use 0.1 and 0.4)."""

@@ -22,6 +22,19 @@ AGENTS: dict[str, str] = {
 }
 
 
+# name -> "module:function"; function(task_id) -> the agent's default configuration on that task
+# (what the factory builds with no overrides but the budget): the runner records every setting a
+# run changes from it, and the run's name says so.
+DEFAULT_CONFIGS: dict[str, str] = {
+    "ppo": "algorithms.ppo:default_config",
+    "ecppo": "algorithms.ppo:default_config",
+    "laplace-ecppo": "algorithms.ppo:default_config",
+    "dqn": "algorithms.dqn:default_config",
+    "double-dqn": "algorithms.dqn:default_config",
+    "bootdqn": "algorithms.bootdqn:default_config",
+}
+
+
 class Agent(Protocol):
     """What the runner needs of an agent that trains ``len(seeds)`` seeds at once.
 
@@ -43,6 +56,20 @@ class Agent(Protocol):
     def save(self) -> bytes: ...
 
     def restore(self, blob: bytes) -> None: ...
+
+
+def changed_settings(name: str, task_id: str, config: Any) -> dict[str, Any]:
+    """The settings of ``config`` (agent ``name`` on ``task_id``) that differ from the agent's
+    default there, the budget (``total_timesteps``) aside; ``{}`` for an agent registered without
+    a ``DEFAULT_CONFIGS`` entry (it is then named by its registered name alone)."""
+    import dataclasses
+
+    if name not in DEFAULT_CONFIGS:
+        return {}
+    module, _, function = DEFAULT_CONFIGS[name].partition(":")
+    default = dataclasses.asdict(getattr(importlib.import_module(module), function)(name, task_id))
+    return {key: value for key, value in dataclasses.asdict(config).items()
+            if key != "total_timesteps" and default.get(key) != value}
 
 
 def make_agent(name: str, make_env: Callable[[int], Any], seeds: Sequence[int],

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ebo_bench.agents import AGENTS, Agent, make_agent
+from ebo_bench.agents import AGENTS, Agent, changed_settings, make_agent
 from ebo_bench.presets import paper_preset
 from ebo_bench.results import ResultsStore
 from ebo_bench.seeding import check_seeds
@@ -148,6 +148,8 @@ def train(
         "env_kwargs": env_kwargs,
         "gymnax_compat": gymnax_compat,
         "agent": dataclasses.asdict(agent.config),
+        # What differs from the agent's defaults on this task: it names the run (ebo_bench.sweep.job_agent_name).
+        "changed_settings": changed_settings(algo, preset.env, agent.config),
         "seed_derivation": "env j of seed s reset with s * 2**20 + j; torch streams from (s, name)",
     }
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]

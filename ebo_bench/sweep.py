@@ -86,9 +86,18 @@ def parse_agent(name: str) -> SweepAgent:
 
 def job_agent_name(job: dict[str, Any]) -> str:
     """The sweep/leaderboard name of a recorded job: ``<algo>-c<clip>`` when its configuration
-    has a clip range, else the algo."""
+    has a clip range, else the algo, then ``+key=value`` for every other setting the job changed
+    from the agent's defaults (e.g. ``ppo-c0.2+learning_rate=1e+08``), so that no override hides
+    behind a default's name."""
     clip = job["config"].get("agent", {}).get("clip_eps")
-    return agent_name(job["algo"], clip) if clip is not None else job["algo"]
+    name = agent_name(job["algo"], clip) if clip is not None else job["algo"]
+    changed = job["config"].get("changed_settings", {})
+    return name + "".join(f"+{key}={_value_text(value)}" for key, value in sorted(changed.items())
+                          if key != "clip_eps")
+
+
+def _value_text(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value).lower() if isinstance(value, bool) else str(value)
 
 
 # The paper's comparison: PPO at c = 0.1, 0.2, 0.4, Ensemble-ECPPO at c = 0.1, 0.2 (section 6)

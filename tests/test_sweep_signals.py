@@ -124,15 +124,16 @@ def test_ctrl_c_checkpoints_the_running_cell_and_starts_no_other(tmp_path):
 def test_a_diverged_cell_is_reported_and_not_trained_again(tmp_path):
     from ebo_bench.sweep import Cell, SweepAgent, run_sweep
 
-    agent = SweepAgent("ppo-c0.2", "ppo", (("clip_eps", 0.2), ("learning_rate", 1e8)))
+    # Named by its override, as the recorded job is (ebo_bench.sweep.job_agent_name).
+    agent = SweepAgent("ppo-c0.2+learning_rate=1e+08", "ppo", (("clip_eps", 0.2), ("learning_rate", 1e8)))
     cells = [Cell(agent, "CartPole-v1", (0,), 8192)]
     first = run_sweep(cells, tmp_path / "db", workers=1, out=None)
     assert [o.status for o in first.outcomes] == ["diverged"]
     ((label, why),) = first.diverged
-    assert label == "ppo-c0.2 on CartPole-v1" and why.startswith("seed 0 diverged at update 0: policy_loss is nan")
+    assert label == "ppo-c0.2+learning_rate=1e+08 on CartPole-v1" and why.startswith("seed 0 diverged at update 0: policy_loss is nan")
     second = run_sweep(cells, tmp_path / "db", workers=1, out=None)
     assert second.skipped == 1
-    assert second.diverged == [("ppo-c0.2 on CartPole-v1", "diverged in an earlier run, skipped")]
+    assert second.diverged == [(label, "diverged in an earlier run, skipped")]
     assert [status for _, status, _ in jobs(tmp_path / "db")] == ["diverged"]
 
 

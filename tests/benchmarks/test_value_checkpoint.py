@@ -27,7 +27,7 @@ def full_minatar_agent():
 
     agent = make_agent("dqn", make_env, list(range(SEEDS)), {"total_timesteps": 5_000_000})
     rng = np.random.default_rng(0)
-    for name, array in agent.replay.arrays.items():
+    for array in agent.replay.arrays.values():
         array[...] = rng.integers(0, 2 if array.dtype == bool else 255, size=array.shape).astype(array.dtype)
     agent.replay.count = agent.replay.rows
     return agent

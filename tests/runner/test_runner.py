@@ -226,3 +226,22 @@ def test_cli_argument_errors(capsys, tmp_path):
     assert cli.main(["train", "--algo", "ppo", "--env", "NoSuchTask", "--no-progress", "--db", str(db)]) == 2
     assert "unknown task 'NoSuchTask'" in capsys.readouterr().err
     assert not db.exists()
+
+
+def test_a_run_is_named_by_every_setting_it_changed(tmp_path):
+    """A run with an override is never shown under the default's name (a learning rate of 1e8
+    used to be ranked as plain ppo-c0.2)."""
+    from ebo_bench.sweep import job_agent_name
+
+    db = tmp_path / "names.db"
+    small = ["--set=num_envs=8", "--set=num_steps=16", "--set=num_minibatches=2"]
+    base = ["train", "--seeds", "1", "--total-steps", "256", "--db", str(db), "--no-progress"]
+    assert cli.main([*base, *small, "--clip-eps", "0.4"]) == 0
+    assert cli.main([*base, *small, "--set", "ent_coef=0.02"]) == 0
+    assert cli.main([*base[:1], "--algo", "bootdqn", *base[1:], "--set", "iteration_steps=128",
+                     "--set", "learning_starts=16", "--set", "eval_episodes=0", "--set", "gamma=0.99"]) == 0
+    with ResultsStore(db) as store:
+        names = [job_agent_name(job) for job in store.jobs()]
+    assert names == ["ppo-c0.4+num_envs=8+num_minibatches=2+num_steps=16",
+                     "ppo-c0.2+ent_coef=0.02+num_envs=8+num_minibatches=2+num_steps=16",
+                     "bootdqn+eval_episodes=0+iteration_steps=128+learning_starts=16"]  # gamma 0.99 is the default
