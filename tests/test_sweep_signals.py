@@ -130,7 +130,8 @@ def test_a_diverged_cell_is_reported_and_not_trained_again(tmp_path):
     first = run_sweep(cells, tmp_path / "db", workers=1, out=None)
     assert [o.status for o in first.outcomes] == ["diverged"]
     ((label, why),) = first.diverged
-    assert label == "ppo-c0.2+learning_rate=1e+08 on CartPole-v1" and why.startswith("seed 0 diverged at update 0: policy_loss is nan")
+    assert label == "ppo-c0.2+learning_rate=1e+08 on CartPole-v1"
+    assert why.startswith("seed 0 diverged at update 0: policy_loss is nan")
     second = run_sweep(cells, tmp_path / "db", workers=1, out=None)
     assert second.skipped == 1
     assert second.diverged == [(label, "diverged in an earlier run, skipped")]
