@@ -18,10 +18,14 @@ from ebo_bench.runner import ResumeError, train
 # 8 envs x 16 steps, 2 minibatches: 128 env steps per seed per update.
 SMALL = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2}
 STEPS = 128
+# The off-policy agents at the same 128 env steps per seed per update (iteration), replay included.
+VALUE_SMALL = {"iteration_steps": 128, "num_envs": 2, "learning_starts": 16, "batch_size": 8, "replay_capacity": 64,
+               "eval_episodes": 1, "hidden_size": 16}
 
 
 def small_train(store, algo="ecppo", seeds=(0, 1), updates=4, **kwargs):
-    return train(algo, "CartPole-v1", list(seeds), store, overrides=dict(SMALL), total_timesteps=STEPS * updates,
+    overrides = dict(VALUE_SMALL if "dqn" in algo else SMALL)
+    return train(algo, "CartPole-v1", list(seeds), store, overrides=overrides, total_timesteps=STEPS * updates,
                  progress=False, **kwargs)
 
 
@@ -141,9 +145,10 @@ def test_directory_as_db_is_a_clear_error(tmp_path):
 # ---- resume ---------------------------------------------------------------------------
 
 
-def test_resume_after_a_crash_records_the_uninterrupted_curve(tmp_path):
+@pytest.mark.parametrize("algo", ["ecppo", "bootdqn"])
+def test_resume_after_a_crash_records_the_uninterrupted_curve(tmp_path, algo):
     with ResultsStore(tmp_path / "straight.db") as store:
-        straight = small_train(store, updates=5, checkpoint_every=2)
+        straight = small_train(store, algo, updates=5, checkpoint_every=2)
         expected = curves_of(store, straight.job_id)
 
     def crash(update, metrics):
@@ -152,20 +157,21 @@ def test_resume_after_a_crash_records_the_uninterrupted_curve(tmp_path):
 
     with ResultsStore(tmp_path / "resumed.db") as store:
         with pytest.raises(RuntimeError, match="simulated crash"):
-            small_train(store, updates=5, checkpoint_every=2, on_update=crash)
+            small_train(store, algo, updates=5, checkpoint_every=2, on_update=crash)
         job = store.jobs()[0]
         assert job["status"] == "failed" and job["updates_done"] == 3
         assert store.checkpoint(job["job_id"])[0] == 2
-        resumed = small_train(store, updates=5, checkpoint_every=2, resume=True)
+        resumed = small_train(store, algo, updates=5, checkpoint_every=2, resume=True)
         assert resumed.job_id == job["job_id"] and resumed.status == "finished"
         assert curves_of(store, resumed.job_id) == expected
         assert len(store.jobs()) == 1
 
 
-def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path):
+@pytest.mark.parametrize("algo", ["ppo", "dqn"])
+def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path, algo):
     before = signal.getsignal(signal.SIGINT)  # SIG_IGN in a background job or under nohup
     with ResultsStore(tmp_path / "straight.db") as store:
-        straight = small_train(store, algo="ppo", updates=4, checkpoint_every=10)
+        straight = small_train(store, algo=algo, updates=4, checkpoint_every=10)
         expected = curves_of(store, straight.job_id)
 
     def press_ctrl_c(update, metrics):
@@ -173,12 +179,12 @@ def test_ctrl_c_stops_cleanly_and_resume_continues(tmp_path):
             os.kill(os.getpid(), signal.SIGINT)
 
     with ResultsStore(tmp_path / "resumed.db") as store:
-        stopped = small_train(store, algo="ppo", updates=4, checkpoint_every=10, on_update=press_ctrl_c)
+        stopped = small_train(store, algo=algo, updates=4, checkpoint_every=10, on_update=press_ctrl_c)
         assert stopped.status == "interrupted" and stopped.updates_done == 2
         assert store.jobs()[0]["status"] == "interrupted"
         assert store.checkpoint(stopped.job_id)[0] == 2  # checkpointed on the way out
         assert curves_of(store, stopped.job_id) == [curve[:2] for curve in expected]
-        resumed = small_train(store, algo="ppo", updates=4, checkpoint_every=10, resume=True)
+        resumed = small_train(store, algo=algo, updates=4, checkpoint_every=10, resume=True)
         assert resumed.status == "finished" and curves_of(store, resumed.job_id) == expected
     assert signal.getsignal(signal.SIGINT) is before  # the handler found before the run is restored
 
