@@ -351,13 +351,11 @@ class ValueAgent(abc.ABC):
         self._sums["updates"] = self._sums.get("updates", 0) + 1
 
     def learn(self) -> dict[str, np.ndarray]:
-        """The iteration's statistics (means over its gradient updates; NaN before learning
-        starts) and the greedy evaluation return."""
+        """The iteration's statistics (means over its gradient updates; absent, so not recorded,
+        for an iteration that ends before learning starts) and the greedy evaluation return."""
         S = self.num_seeds
         count = self._sums.pop("updates", 0)
         metrics = {name: (value / count).cpu().numpy().astype(np.float64) for name, value in self._sums.items()}
-        for name in ("td_loss", "q_mean"):
-            metrics.setdefault(name, np.full(S, np.nan))
         metrics["gradient_updates"] = np.full(S, self.gradient_updates, np.int64)
         metrics["epsilon"] = np.full(S, self.epsilon())
         if self.config.eval_episodes:

@@ -210,3 +210,15 @@ def test_greedy_evaluation_runs_whole_episodes_on_its_own_stream():
     # DeepSea returns: +1 minus move costs at the treasure, else small negative costs only.
     assert np.all((returns > -0.011) & (returns <= 1.0))
     np.testing.assert_array_equal(agent.evaluate(3, iteration=7), returns)  # the same episodes again
+
+
+def test_an_iteration_before_learning_starts_records_no_loss_and_is_not_divergence(tmp_path):
+    from ebo_bench.runner import train
+
+    settings = {**VALUE_TINY, "learning_starts": 100, "total_timesteps": 192}  # past the first 64-step iteration
+    with ResultsStore(tmp_path / "db") as store:
+        result = train("dqn", "CartPole-v1", [0], store, overrides=settings, progress=False)
+        assert result.status == "finished"
+        curve = store.curve(result.run_ids[0])
+    assert curve[0]["td_loss"] is None and curve[0]["gradient_updates"] == 0
+    assert curve[2]["td_loss"] is not None and curve[2]["gradient_updates"] > 0
