@@ -58,6 +58,12 @@ class Agent(Protocol):
     def restore(self, blob: bytes) -> None: ...
 
 
+def default_config(name: str, task_id: str) -> Any:
+    """Agent ``name``'s default configuration on ``task_id`` (a ``DEFAULT_CONFIGS`` entry)."""
+    module, _, function = DEFAULT_CONFIGS[name].partition(":")
+    return getattr(importlib.import_module(module), function)(name, task_id)
+
+
 def changed_settings(name: str, task_id: str, config: Any) -> dict[str, Any]:
     """The settings of ``config`` (agent ``name`` on ``task_id``) that differ from the agent's
     default there, the budget (``total_timesteps``) aside; ``{}`` for an agent registered without
@@ -66,8 +72,7 @@ def changed_settings(name: str, task_id: str, config: Any) -> dict[str, Any]:
 
     if name not in DEFAULT_CONFIGS:
         return {}
-    module, _, function = DEFAULT_CONFIGS[name].partition(":")
-    default = dataclasses.asdict(getattr(importlib.import_module(module), function)(name, task_id))
+    default = dataclasses.asdict(default_config(name, task_id))
     return {key: value for key, value in dataclasses.asdict(config).items()
             if key != "total_timesteps" and default.get(key) != value}
 

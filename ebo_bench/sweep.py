@@ -59,8 +59,19 @@ def agent_name(algo: str, clip_eps: float) -> str:
     return f"{algo}-c{clip_eps:g}"
 
 
-# Agents whose configuration has a clip range (``clip_eps``, default 0.2): named <algo>-c<clip>.
-CLIPPED_AGENTS = {"ppo": 0.2, "ecppo": 0.2, "laplace-ecppo": 0.2}
+def clipped_agents() -> dict[str, float]:
+    """The registered agents whose configuration has a clip range (``clip_eps``), with its default:
+    they are named ``<algo>-c<clip>``; every other agent by its registered name."""
+    import dataclasses
+
+    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+
+    out = {}
+    for name in DEFAULT_CONFIGS:
+        config = dataclasses.asdict(default_config(name, "CartPole-v1"))
+        if "clip_eps" in config:
+            out[name] = config["clip_eps"]
+    return out
 
 
 def parse_agent(name: str) -> SweepAgent:
@@ -68,17 +79,18 @@ def parse_agent(name: str) -> SweepAgent:
     agent name as a ``SweepAgent``; a plain PPO-family name means its default clip, 0.2."""
     from ebo_bench.agents import AGENTS
 
+    clipped = clipped_agents()
     if name in AGENTS:
-        if name in CLIPPED_AGENTS:
-            return parse_agent(agent_name(name, CLIPPED_AGENTS[name]))
+        if name in clipped:
+            return parse_agent(agent_name(name, clipped[name]))
         return SweepAgent(name, name, ())
     algo, sep, clip = name.rpartition("-c")
     try:
         value = float(clip)
     except ValueError:
         value = math.nan
-    if not sep or algo not in CLIPPED_AGENTS or not value > 0:
-        raise ValueError(f"agent {name!r} is not <algo>-c<clip> with algo one of {sorted(CLIPPED_AGENTS)} and "
+    if not sep or algo not in clipped or not value > 0:
+        raise ValueError(f"agent {name!r} is not <algo>-c<clip> with algo one of {sorted(clipped)} and "
                          f"clip > 0 (e.g. ppo-c0.2, ecppo-c0.1), nor a registered agent {sorted(AGENTS)}; "
                          f"the paper-ppo suite is {list(SUITES['paper-ppo'])}")
     return SweepAgent(agent_name(algo, value), algo, (("clip_eps", value),))
@@ -104,14 +116,17 @@ def _value_text(value: Any) -> str:
 # and Laplace-ECPPO at c = 0.2 (appendix Figure 3).
 SUITES: dict[str, tuple[str, ...]] = {
     "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2", "laplace-ecppo-c0.2"),
+    # The value-based agents on their bsuite / MinAtar defaults.
+    "value": ("dqn", "double-dqn", "bootdqn"),
 }
 # The leaderboard's paper tier: the tasks whose paper budget is at most 200 PPO updates, the ones
 # a small CPU trains at the full protocol (the other eleven have 1220 updates, several MinAtar).
 PAPER_TIER_TASKS = ("CartPole-v1", "Catch-bsuite", "UmbrellaChain-bsuite", "DiscountingChain-bsuite",
                     "FourRooms-misc", "GaussianBandit-misc")
 PAPER_SEEDS = 20
-# Rough cost of one update relative to PPO's, for the time-left estimate only.
-COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0}
+# Rough cost of one update (iteration) relative to PPO's, for the time-left estimate only (measured
+# on CartPole at 20 seeds: a value-based iteration is 8192 gradient updates).
+COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0, "dqn": 15.0, "double-dqn": 15.0, "bootdqn": 150.0}
 
 
 @dataclasses.dataclass(frozen=True)

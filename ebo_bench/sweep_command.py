@@ -38,10 +38,12 @@ def _names(text: str) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    suites = "; ".join(f"{name} = {', '.join(agents)}" for name, agents in SUITES.items())
     parser.add_argument("--suite", choices=sorted(SUITES), default="paper-ppo",
-                        help="agent set: paper-ppo = " + ", ".join(SUITES["paper-ppo"]) + " (default)")
+                        help=f"agent set: {suites} (default: paper-ppo)")
     parser.add_argument("--algos", type=_names, default=None,
-                        help="comma-separated agents <algo>-c<clip> (default: the suite's), e.g. ppo-c0.2,ecppo-c0.2")
+                        help="comma-separated agents, <algo>-c<clip> for the PPO family or a registered name "
+                             "(default: the suite's), e.g. ppo-c0.2,ecppo-c0.2,bootdqn")
     parser.add_argument("--envs", type=_names, default=None,
                         help="comma-separated Gymnax task ids (default: all 17, see `ebo-bench envs`)")
     parser.add_argument("--seeds", type=parse_seeds, default=list(range(PAPER_SEEDS)),
