@@ -38,7 +38,7 @@ def test_value_agent_throughput(benchmark, request, algo):
     agent = make_agent(algo, cartpole, list(range(SEEDS)), settings)
     agent.collect()  # untimed: the replay fills past learning_starts
     benchmark.group = "value-based training, CartPole-v1"
-    benchmark.extra_info.update(kind="training", algo=algo, env="CartPole-v1", seeds=SEEDS,
+    benchmark.extra_info.update(kind="value_training", algo=algo, env="CartPole-v1", seeds=SEEDS,
                                 env_steps_per_call=VECTOR_STEPS * SEEDS, threads=torch.get_num_threads())
     cpu = []
 
@@ -67,7 +67,7 @@ def test_stable_baselines3_dqn_one_seed(benchmark):
                     exploration_final_eps=0.05, policy_kwargs={"net_arch": [64, 64]}, device="cpu", seed=0)
     model.learn(200)  # untimed: past learning_starts
     benchmark.group = "value-based training, CartPole-v1"
-    benchmark.extra_info.update(kind="training", algo="sb3-dqn", env="CartPole-v1", seeds=1,
+    benchmark.extra_info.update(kind="value_training", algo="sb3-dqn", env="CartPole-v1", seeds=1,
                                 env_steps_per_call=VECTOR_STEPS, sb3_version=sb3.__version__)
     benchmark.pedantic(lambda: model.learn(VECTOR_STEPS, reset_num_timesteps=False), rounds=3, iterations=1)
     RATES["sb3-dqn"] = VECTOR_STEPS / benchmark.stats.stats.median
