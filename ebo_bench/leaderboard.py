@@ -775,14 +775,16 @@ def build_readme(curves: Any, cells: Any, randoms: Any, reps: int, figures: bool
                   ""]
 
     improvement_pairs = [(x, y) for x, _, family in pairs for y in family]
+    algo_of = dict(zip(cells["agent"], cells["algo"], strict=True))
+    families = {f"{algo_of[x]} vs {BASELINE_OF[algo_of[x]]}" for x, _, _ in pairs} or {"none"}
     poi = improvement_table(matrices_by_kind, improvement_pairs, reps) if matrices_by_kind else None
     frames["improvement"] = poi
     lines += ["### Probability of improvement", "", tier + ".", "",
               "P(X > Y): for a random task, the probability that a random run of X scores above a random run of Y "
               "(Mann-Whitney U / (n_x n_y), ties one half, averaged over the tasks of that kind's aggregates); 95% "
               f"intervals from independent stratified bootstraps of X and Y ({reps} samples). Every agent with a "
-              "baseline family (" + ", ".join(f"{k} vs {v}" for k, v in sorted(BASELINE_OF.items()))
-              + ") against every agent of that family, on normalised mean-over-training and final scores.", ""]
+              "baseline family in this table (" + ", ".join(sorted(families)) + ") against every agent of "
+              "that family, on normalised mean-over-training and final scores.", ""]
     if poi is not None and len(poi):
         lines += [_table(["X", "Y"] + [f"P(X > Y), {KIND_TITLE[k]} [95% CI]" for k in matrices_by_kind],
                          [[r["x"], r["y"]] + [_ci(r[f"p_{k}"], r[f"low_{k}"], r[f"high_{k}"]) for k in matrices_by_kind]
