@@ -168,9 +168,23 @@ class ResultsStore:
             raise
         self.conn.isolation_level = ""  # back to implicit transactions: `with self.conn` commits
         with self._sql("configure"):
-            self.conn.execute("PRAGMA journal_mode = WAL")
+            self._switch_to_wal()
             self.conn.execute("PRAGMA synchronous = NORMAL")  # WAL + NORMAL: durable at checkpoints, fast commits
             self.conn.execute("PRAGMA foreign_keys = ON")
+
+    def _switch_to_wal(self) -> None:
+        """``PRAGMA journal_mode = WAL``, retried while another process holds the file: the switch
+        needs a moment of exclusive access and SQLite reports "locked" at once instead of waiting
+        (seen with eight processes opening one new database together)."""
+        deadline = time.monotonic() + BUSY_TIMEOUT_S
+        while True:
+            try:
+                self.conn.execute("PRAGMA journal_mode = WAL")
+                return
+            except sqlite3.OperationalError as error:
+                if "locked" not in str(error) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.02)
 
     def _create_or_check(self) -> None:
         """Create the schema of a new (empty) file, migrate an older one, or refuse a foreign one,
