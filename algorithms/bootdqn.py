@@ -50,7 +50,7 @@ class BootDQN(DQN):
     Thompson-sampled member per episode: all of it lives in the shared pieces, configured here."""
 
 
-def default_config(name: str, task_id: str) -> ValueConfig:
+def default_config(name: str, task_id: str, config: Any = None) -> ValueConfig:
     return config_for_task(DEFAULTS, task_id, {})
 
 

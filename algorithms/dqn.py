@@ -91,7 +91,7 @@ class DQN(ValueAgent):
         return losses.mean(2).sum(1), {"q_mean": q_sa.detach().mean((1, 2))}
 
 
-def default_config(name: str, task_id: str) -> ValueConfig:
+def default_config(name: str, task_id: str, config: Any = None) -> ValueConfig:
     """``dqn``'s or ``double-dqn``'s configuration on ``task_id`` with no overrides."""
     overrides = {"target_selection": "online"} if name == "double-dqn" else {}
     return config_for_task(DEFAULTS, task_id, overrides)

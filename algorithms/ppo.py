@@ -35,7 +35,7 @@ import torch
 from torch import Tensor
 
 from ebo_bench.deep.distributions import DiagonalLaplace, Ensemble
-from ebo_bench.deep.nets import ACTIVATIONS, StackedMLP, orthogonal, stacked_mlp  # noqa: F401 (orthogonal: tests)
+from ebo_bench.deep.nets import ACTIVATIONS, StackedMLP, orthogonal  # noqa: F401 (orthogonal: tests)
 from ebo_bench.deep.optim import Adam, clip_grad_norm_per_seed_, per_seed_grad_norm  # noqa: F401
 from ebo_bench.deep.targets import generalized_advantages
 from ebo_bench.episodes import EpisodeStats
@@ -190,7 +190,8 @@ class PPOAgent:
 
     ``make_env(n)`` builds a vector env of ``n`` envs (same-step autoreset); seed ``s`` owns envs
     ``s_index * E .. (s_index + 1) * E - 1`` and resets them with seeds derived from ``s`` only.
-    One ``collect()`` then one ``learn()`` is one PPO update.
+    One ``run_iteration()`` (the rollout) then one ``finish_iteration()`` (the epochs of minibatch
+    updates) is one PPO update.
     """
 
     def __init__(self, make_env: Callable[[int], Any], seeds: Sequence[int], config: PPOConfig,
@@ -278,8 +279,7 @@ class PPOAgent:
         for start in range(0, obs.shape[1], chunk):
             x = obs[:, start:start + chunk].float()
             if self.laplace is not None:
-                candidates = stacked_mlp(self.laplace.candidate_layers(self.critic.layers()), x,
-                                         self.config.ensemble_size, self.config.activation)[..., 0]
+                candidates = self.laplace.values(x)[..., 0]
                 values.append(torch.cat([self.critic(x)[..., 0], candidates], dim=1))  # mean critic first
                 continue
             value = self.critic(x)[..., 0]
@@ -294,7 +294,7 @@ class PPOAgent:
     # ---- the agent interface ------------------------------------------------------------
 
     @torch.no_grad()
-    def collect(self) -> dict[str, np.ndarray]:
+    def run_iteration(self) -> dict[str, np.ndarray]:
         """One rollout of ``num_steps`` steps in every env; the critic's values for GAE are
         computed afterwards in large batches (the critic does not act)."""
         c, S, E, T, D = self.config, self.num_seeds, self.config.num_envs, self.config.num_steps, self.obs_features
@@ -374,7 +374,7 @@ class PPOAgent:
             boot_values[index(seed_of), :, index(slot)]
         return next_values
 
-    def learn(self) -> dict[str, np.ndarray]:
+    def finish_iteration(self) -> dict[str, np.ndarray]:
         """``update_epochs`` epochs of ``num_minibatches`` Adam steps on the last rollout."""
         c, S = self.config, self.num_seeds
         N, B = self.steps_per_update, c.minibatch_size
@@ -409,7 +409,7 @@ class PPOAgent:
                 stats = self._minibatch_step(batch, K_all, lr)
                 if self.laplace is not None:
                     # n = samples seen before this step (optax's step count times the minibatch size)
-                    self.laplace.update(self.critic, obs, self.optimizer_steps * B)
+                    self.laplace.update(obs, self.optimizer_steps * B)
                 self.optimizer_steps += 1
                 for name, value in stats.items():
                     sums[name] = sums.get(name, 0) + value
@@ -529,7 +529,7 @@ def sample_categorical(probs: Tensor, uniforms: Tensor) -> Tensor:
 # Factories named in ebo_bench's agent registry.
 
 
-def default_config(name: str, task_id: str) -> PPOConfig:
+def default_config(name: str, task_id: str, config: Any = None) -> PPOConfig:
     """The configuration agent ``name`` gets with no overrides (the same on every task)."""
     return {"ppo": PPO_CONFIG, "ecppo": ECPPO_CONFIG, "laplace-ecppo": LAPLACE_ECPPO_CONFIG}[name]
 

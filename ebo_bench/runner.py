@@ -1,6 +1,6 @@
 """The training runner: S seeds of one agent on one task, recorded in the results store as it goes.
 
-``train`` builds the agent over a natively batched vector env, runs ``collect(); learn()`` per
+``train`` builds the agent over a natively batched vector env, runs ``run_iteration(); finish_iteration()`` per
 update, writes one curve row per seed per update, checkpoints every ``checkpoint_every`` updates,
 and shows a progress bar (env-steps/s over all seeds, mean return). Ctrl-C finishes the update in
 progress, checkpoints it and stops (a second Ctrl-C, or a SIGTERM as ``timeout`` and cluster
@@ -64,7 +64,7 @@ class ResumeError(Exception):
 class DivergedError(Exception):
     """Training of ``seed`` (an int, or a list of the seeds concerned) diverged at update
     ``update`` (0-based): ``what`` says which value stopped being finite. Agents may raise it
-    from ``collect``/``learn`` (e.g. for a non-finite parameter); the runner raises it for a
+    from ``run_iteration``/``finish_iteration`` (e.g. for a non-finite parameter); the runner raises it for a
     non-finite loss-like metric or paper metric. The job ends ``diverged``."""
 
     def __init__(self, seed: int | Sequence[int], update: int, what: str):
@@ -242,8 +242,8 @@ def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], se
         with stop.installed():
             while agent.update_index < agent.num_updates:
                 update = agent.update_index
-                metrics = agent.collect()
-                metrics.update(agent.learn())
+                metrics = agent.run_iteration()
+                metrics.update(agent.finish_iteration())
                 bad = diverged_metrics(metrics, seeds)
                 if bad:
                     raise DivergedError(sorted({seed for _, seed, _ in bad}), update, _divergence_text(bad))

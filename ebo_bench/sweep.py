@@ -64,10 +64,10 @@ def clipped_agents() -> dict[str, float]:
     they are named ``<algo>-c<clip>``; every other agent by its registered name."""
     import dataclasses
 
-    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+    from ebo_bench.agents import AGENTS, default_config, has_default_config
 
     out = {}
-    for name in DEFAULT_CONFIGS:
+    for name in filter(has_default_config, AGENTS):
         config = dataclasses.asdict(default_config(name, "CartPole-v1"))
         if "clip_eps" in config:
             out[name] = config["clip_eps"]

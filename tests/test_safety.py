@@ -162,15 +162,15 @@ def diverging_ppo(make_env, seeds, overrides, device):
     from algorithms.ppo import ppo
 
     agent = ppo(make_env, seeds, overrides, device)
-    learn = agent.learn
+    finish = agent.finish_iteration
 
-    def learn_then_check():
-        metrics = learn()
+    def finish_then_check():
+        metrics = finish()
         if agent.update_index == 3:
             raise DivergedError(seeds[1], agent.update_index - 1, "a critic weight is inf")
         return metrics
 
-    agent.learn = learn_then_check
+    agent.finish_iteration = finish_then_check
     return agent
 
 

@@ -20,14 +20,16 @@ from torch import Tensor, nn
 ACTIVATIONS: dict[str, Callable[[Tensor], Tensor]] = {
     "relu": torch.relu,
     "leaky_relu": torch.nn.functional.leaky_relu,  # slope 0.01, as flax's
+    # slope 0.1: the official point-estimate Langevin DQN's (``vik0/LangevinDQN`` networks.py)
+    "leaky_relu_0.1": lambda x: torch.nn.functional.leaky_relu(x, 0.1),
     "tanh": torch.tanh,
 }
 ACTIVATIONS_INPLACE: dict[str, Callable[[Tensor], Tensor]] = {
     "relu": torch.relu_,
     "leaky_relu": torch.nn.functional.leaky_relu_,
+    "leaky_relu_0.1": lambda x: torch.nn.functional.leaky_relu_(x, 0.1),
     "tanh": torch.tanh_,
 }
-
 
 
 class StackedMLP(nn.Module):
@@ -52,6 +54,64 @@ class StackedMLP(nn.Module):
 
     def layers(self) -> list[Tensor]:
         return [self.w1, self.b1, self.w2, self.b2, self.w3, self.b3]
+
+    def like(self, num_seeds: int, members: int) -> StackedMLP:
+        """A zero network of this architecture over ``num_seeds`` x ``members``."""
+        S, M, D, H, O = self.shape
+        net = StackedMLP(num_seeds, members, D, H, O, self.activation).to(self.w1.device)
+        net.binary_input = self.binary_input
+        return net
+
+    def member_views(self) -> list[Tensor]:
+        """Every layer as a writable ``[S, M, *per-member shape]`` view (member m's own network)."""
+        S, M, D, H, O = self.shape
+        return [self.w1.view(S, D, M, H).permute(0, 2, 1, 3), self.b1.view(S, 1, M, H).permute(0, 2, 1, 3),
+                *(p.view(S, M, *p.shape[1:]) for p in (self.w2, self.b2, self.w3, self.b3))]
+
+    def pack_members(self, members: Sequence[Tensor]) -> list[Tensor]:
+        """Per-member parameters ``[S, K, ...]`` (``member_views``' layout) as this network's
+        layers with K members, for ``forward_with``."""
+        S, K = members[0].shape[:2]
+        w1, b1 = (m.permute(0, 2, 1, 3).reshape(S, m.shape[2], -1) for m in members[:2])
+        return [w1, b1, *(m.reshape(S * K, *m.shape[2:]) for m in members[2:])]
+
+    def forward_with(self, layers: Sequence[Tensor], x: Tensor, members: int) -> Tensor:
+        """The forward pass on explicit ``layers`` of ``members`` members: ``[S, K, B, out]``."""
+        return stacked_mlp(layers, x, members, self.activation, self.binary_input)
+
+    def fan_ins(self) -> list[int]:
+        """Each layer's fan-in (kernels: their input size; biases: 1, as the Laplace-ECPPO notebook's
+        ``max(1, 0)``), for fan-in scaled priors."""
+        S, M, D, H, O = self.shape
+        return [D, 1, H, 1, H, 1]
+
+    def mean_square_sample_gradients(self, x: Tensor, output_weights: Tensor) -> tuple[list[Tensor], Tensor]:
+        """``mean_i g_i^2`` per layer (this network's layout) and the outputs ``[S, B, out]``; ``g_i`` the gradient of
+        ``sum_o w_io f(x_i)_o`` (``output_weights`` [S, B, out]: ones for a value, the one-hot taken
+        action for ``Q(s, a)``). One member (M = 1).
+
+        The per-sample gradient of a linear layer ``z = a W + b`` is ``a_i dz_i^T``, so its square is
+        ``(a_i^2)(dz_i^2)^T`` and the mean over samples one matmul of squares; the ``dz_i`` of every
+        sample come from one backward pass, since output ``i`` depends on input ``i`` alone."""
+        if self.shape[1] != 1:
+            raise ValueError(f"per-sample gradients are for one member, this network has {self.shape[1]}")
+        w1, b1, w2, b2, w3, b3 = self.layers()
+        act = ACTIVATIONS[self.activation]
+        with torch.enable_grad():
+            z1 = torch.baddbmm(b1, x, w1).detach().requires_grad_()
+            a1 = act(z1)
+            z2 = torch.baddbmm(b2, a1, w2)
+            a2 = act(z2)
+            values = torch.baddbmm(b3, a2, w3)  # [S, B, out]
+            dz1, dz2 = torch.autograd.grad((values * output_weights).sum(), [z1, z2])
+        B = x.shape[1]
+        dz3 = output_weights.square()
+        squares = [
+            torch.bmm(x.square().transpose(1, 2), dz1.square()) / B, dz1.square().mean(1, keepdim=True),
+            torch.bmm(a1.detach().square().transpose(1, 2), dz2.square()) / B, dz2.square().mean(1, keepdim=True),
+            torch.bmm(a2.detach().square().transpose(1, 2), dz3) / B, dz3.mean(1, keepdim=True),
+        ]
+        return squares, values.detach()
 
     # Set where every input is 0/1 and mostly 0 (DeepSea's one-hot grid, MinAtar, Catch): the
     # first layer then sums the rows of the inputs that are 1 (exact up to summation order).
@@ -203,3 +263,60 @@ class StackedConvNet(nn.Module):
                     bound = 1.0 / math.sqrt(fan_in)
                     weight.uniform_(-bound, bound, generator=generator)
                     bias.uniform_(-bound, bound, generator=generator)
+
+    # ---- the member interface ``DiagonalLaplace`` and per-episode snapshots use (as StackedMLP's) ----
+
+    def like(self, num_seeds: int, members: int) -> StackedConvNet:
+        S, M, obs_shape, hidden, out = self.shape
+        return StackedConvNet(num_seeds, members, obs_shape, out, hidden, self.channels).to(self.w1.device)
+
+    def member_views(self) -> list[Tensor]:
+        S, M = self.shape[:2]
+        C = self.channels
+        return [self.conv_w.view(S, M, C, *self.conv_w.shape[1:]), self.conv_b.view(S, M, C),
+                *(p.view(S, M, *p.shape[1:]) for p in (self.w1, self.b1, self.w2, self.b2))]
+
+    def pack_members(self, members: Sequence[Tensor]) -> list[Tensor]:
+        S, K = members[0].shape[:2]
+        conv_w, conv_b = (m.reshape(S * K * self.channels, *m.shape[3:]) for m in members[:2])
+        return [conv_w, conv_b, *(m.reshape(S * K, *m.shape[2:]) for m in members[2:])]
+
+    def forward_with(self, layers: Sequence[Tensor], x: Tensor, members: int) -> Tensor:
+        conv_w, conv_b, w1, b1, w2, b2 = layers
+        S, B = x.shape[:2]
+        M = members
+        x = x.float().permute(1, 0, 4, 2, 3)
+        x = x.unsqueeze(2).expand(B, S, M, *x.shape[2:]).reshape(B, S * M * x.shape[2], *x.shape[3:])
+        h = torch.relu_(nn.functional.conv2d(x, conv_w, conv_b, groups=S * M))
+        h = h.reshape(B, S * M, -1).transpose(0, 1)
+        h = torch.relu_(torch.baddbmm(b1, h, w1))
+        return torch.baddbmm(b2, h, w2).view(S, M, B, -1)
+
+    def fan_ins(self) -> list[int]:
+        return [self.conv_w.shape[1] * 9, 1, self.w1.shape[1], 1, self.w2.shape[1], 1]
+
+    def mean_square_sample_gradients(self, x: Tensor, output_weights: Tensor) -> tuple[list[Tensor], Tensor]:
+        """As ``StackedMLP``'s; the convolution's per-sample gradient sums over positions, so it is
+        formed per sample from the unfolded input patches before squaring."""
+        S, M = self.shape[:2]
+        if M != 1:
+            raise ValueError(f"per-sample gradients are for one member, this network has {M}")
+        B, C = x.shape[1], self.channels
+        image = x.float().permute(1, 0, 4, 2, 3).reshape(B, -1, *x.shape[2:4])  # [B, S*Cin, H, W]
+        with torch.enable_grad():
+            z0 = nn.functional.conv2d(image, self.conv_w, self.conv_b, groups=S).detach().requires_grad_()
+            h0 = torch.relu(z0).reshape(B, S, -1).transpose(0, 1)  # [S, B, flat]
+            z1 = torch.baddbmm(self.b1, h0, self.w1)
+            h1 = torch.relu(z1)
+            values = torch.baddbmm(self.b2, h1, self.w2)
+            dz0, dz1 = torch.autograd.grad((values * output_weights).sum(), [z0, z1])
+        patches = nn.functional.unfold(image, 3).view(B, S, -1, z0.shape[2] * z0.shape[3])  # [B, S, Cin*9, P]
+        dz0 = dz0.reshape(B, S, C, -1)  # [B, S, C, P]
+        per_sample = torch.einsum("bsip,bscp->bsci", patches, dz0)  # [B, S, C, Cin*9]
+        dz2 = output_weights.square()
+        squares = [
+            per_sample.square().mean(0).reshape(self.conv_w.shape), dz0.sum(-1).square().mean(0).reshape(-1),
+            torch.bmm(h0.detach().square().transpose(1, 2), dz1.square()) / B, dz1.square().mean(1, keepdim=True),
+            torch.bmm(h1.detach().square().transpose(1, 2), dz2) / B, dz2.mean(1, keepdim=True),
+        ]
+        return squares, values.detach()

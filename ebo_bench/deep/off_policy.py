@@ -8,11 +8,21 @@ episodes run on their own envs and seed stream.
 
 An agent (``algorithms/dqn.py``, ``algorithms/bootdqn.py``, ...) subclasses ``ValueAgent`` and
 writes what is its own: ``td_targets`` (how it draws target values, the EBO's ``Q' ~ p_target``
-and ``B_D``), ``loss`` and ``act``. Everything here is the shared noun: replay, networks,
-optimiser, target refresh, episodes, evaluation and checkpoints.
+and ``B_D``) and ``loss``, and overrides the hooks it needs, each with the behaviour of DQN as
+its default:
 
-The runner calls ``collect()`` (the iteration's acting and learning, interleaved as DQN does)
-then ``learn()`` (evaluation and the iteration's statistics).
+* ``build_distribution``: the distribution over Q it trains (an ``Ensemble``; a ``DiagonalLaplace``);
+* ``gradient_step``: one update from a minibatch (an optimiser step; a Langevin or aSGLD step);
+  ``updates_per_step`` of them run at each training step, each on a fresh minibatch;
+* ``refresh_target``: the copy ``p_target <- p_main`` every ``target_period`` updates;
+* ``acting_values`` / ``evaluation_values``: the values it acts on, and evaluates greedily;
+* ``transition_noise``: what is drawn and stored with each transition (masks, reward noise);
+* ``episode_policy`` / ``on_episode_end``: what an env acts on for a whole episode, redrawn
+  when that env's episode ends (a member, a chain's snapshot, a posterior sample).
+
+Everything here is the shared noun: replay, networks, optimiser, target refresh, episodes,
+evaluation and checkpoints. The runner calls ``run_iteration()`` (the iteration's acting and
+learning, interleaved as DQN does) then ``finish_iteration()`` (evaluation and statistics).
 """
 
 from __future__ import annotations
@@ -30,10 +40,10 @@ from torch import Tensor
 
 from ebo_bench import checkpoint
 from ebo_bench.deep.distributions import Ensemble
-from ebo_bench.deep.explore import epsilon_greedy, linear_epsilon
-from ebo_bench.deep.nets import StackedConvNet, StackedMLP, fan_in_init_
-from ebo_bench.deep.optim import OPTIMIZERS, clip_grad_norm_per_seed_, make_optimizer
-from ebo_bench.deep.replay import Replay
+from ebo_bench.deep.explore import MemberPerEpisode, epsilon_greedy, linear_epsilon, uniforms
+from ebo_bench.deep.nets import ACTIVATIONS, StackedConvNet, StackedMLP, fan_in_init_
+from ebo_bench.deep.optim import OPTIMIZER_NAMES, clip_grad_norm_per_seed_, make_optimizer
+from ebo_bench.deep.replay import Replay, TransitionNoise
 from ebo_bench.deep.targets import COUPLINGS, SELECTIONS, TargetRule
 from ebo_bench.episodes import EpisodeStats
 from ebo_bench.seeding import ENV_SEED_STRIDE, env_seeds, stream_seed, torch_generators
@@ -51,6 +61,7 @@ class ValueConfig:
     num_envs: int = 1  # per seed
     network: str = "auto"  # "mlp", "conv" (MinAtar torso) or "auto" (conv for image observations)
     hidden_size: int = 64
+    activation: str = "relu"  # of the MLP's hidden layers
     ensemble_size: int = 1  # K
     prior_scale: float = 0.0  # beta of the randomized prior functions (0: none)
     optimizer: str = "adam"  # "adam" | "rmsprop" (centered)
@@ -61,7 +72,8 @@ class ValueConfig:
     replay_capacity: int = 10_000  # transitions per seed
     learning_starts: int = 100  # transitions per seed stored before the first update
     random_warmup: bool = False  # act uniformly at random until learning starts
-    train_every: int = 1  # vector steps per gradient update
+    train_every: int = 1  # vector steps per training step
+    updates_per_step: int = 1  # gradient updates per training step, each on a fresh minibatch
     target_period: int = 4  # gradient updates between target refreshes
     target_tau: float = 1.0  # 1: hard copy; < 1: Polyak averaging at each refresh
     gamma: float = 0.99
@@ -80,7 +92,7 @@ class ValueConfig:
 
     def __post_init__(self) -> None:
         positive = ("total_timesteps", "iteration_steps", "num_envs", "hidden_size", "ensemble_size", "batch_size",
-                    "replay_capacity", "train_every", "target_period", "n_step")
+                    "replay_capacity", "train_every", "updates_per_step", "target_period", "n_step")
         for name in positive:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -113,7 +125,8 @@ class ValueConfig:
         if self.replay_capacity < self.num_envs:
             raise ValueError(f"replay_capacity={self.replay_capacity} must hold one vector step "
                              f"(num_envs={self.num_envs})")
-        choices = {"network": ("auto", "mlp", "conv"), "optimizer": tuple(sorted(OPTIMIZERS)),
+        choices = {"network": ("auto", "mlp", "conv"), "optimizer": OPTIMIZER_NAMES,
+                   "activation": tuple(sorted(ACTIVATIONS)),
                    "loss": ("squared", "huber"), "target_coupling": COUPLINGS, "target_selection": SELECTIONS}
         for name, valid in choices.items():
             if getattr(self, name) not in valid:
@@ -149,15 +162,6 @@ def _finite(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def uniforms(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> np.ndarray:
-    """``[S, *shape]`` uniforms in [0, 1), seed ``s``'s from its own generator."""
-    return torch.stack([torch.rand(shape, generator=g) for g in generators]).numpy()
-
-
-def normals(generators: Sequence[torch.Generator], shape: tuple[int, ...]) -> np.ndarray:
-    return torch.stack([torch.randn(shape, generator=g) for g in generators]).numpy()
-
-
 class ValueAgent(abc.ABC):
     """S seeds of a value-based agent over one task; see the module docstring.
 
@@ -170,7 +174,7 @@ class ValueAgent(abc.ABC):
         self.config = c = config
         self.seeds = [int(s) for s in seeds]
         self.device = torch.device(device)
-        S, E, K = len(self.seeds), c.num_envs, c.ensemble_size
+        S, E = len(self.seeds), c.num_envs
         self.num_seeds = S
         self.make_env = make_env
         self.env = make_env(S * E)
@@ -189,34 +193,22 @@ class ValueAgent(abc.ABC):
 
         self.generators = {name: torch_generators(self.seeds, name)
                            for name in ("actions", "replay", "members", "noise", "targets")}
-        init = torch_generators(self.seeds, "init")
-        self.online = Ensemble(self._network(init), self._network(init) if c.prior_scale > 0 else None,
-                               c.prior_scale)
-        self.online.net.to(self.device)
-        if self.online.prior is not None:
-            self.online.prior.to(self.device)
+        self.online = self.build_distribution(torch_generators(self.seeds, "init"))
         self.target = self.online.target_copy()
         self.parameters = self.online.parameters()
         for p in self.parameters:
             p.grad = torch.zeros_like(p)
-        self.optimizer = make_optimizer(c.optimizer, self.parameters, c.optimizer_eps)
+        self.optimizer = self.build_optimizer()
 
-        extras = {}
-        if K > 1 and c.mask_prob < 1:
-            extras["mask"] = ((K,), np.float32)
-        if c.reward_noise > 0:
-            extras["noise"] = ((K,), np.float32)
+        self.noises = self.transition_noise()
         features = int(np.prod(self.obs_shape))
         self.replay = Replay(S, E, c.replay_capacity, (features,) if self._is_mlp else self.obs_shape,
-                             np.float32, self.binary_obs, extras)
+                             np.float32, self.binary_obs, {noise.name: noise.spec for noise in self.noises})
         self.episodes = EpisodeStats(S, E)
         obs, _ = self.env.reset(seed=env_seeds(self.seeds, E))
         self.obs = obs
         self.env_steps = 0  # per seed
-        # Each env's active member (Thompson sampling per episode): redrawn when its episode ends.
-        self.active = np.zeros((S, E), np.int64)
-        if c.thompson:
-            self.active = np.minimum((uniforms(self.generators["members"], (E,)) * K).astype(np.int64), K - 1)
+        self.policy = self.episode_policy()
         self._eval_env = None
         self._sums: dict[str, np.ndarray] = {}
 
@@ -227,10 +219,12 @@ class ValueAgent(abc.ABC):
         c = self.config
         return c.network == "mlp" or (c.network == "auto" and len(self.obs_shape) != 3)
 
-    def _network(self, init: Sequence[torch.Generator]) -> torch.nn.Module:
-        c, S, K, A = self.config, self.num_seeds, self.config.ensemble_size, self.num_actions
+    def _network(self, init: Sequence[torch.Generator], members: int | None = None) -> torch.nn.Module:
+        """A stacked network of ``members`` (default K) per seed over this task, initialised from ``init``."""
+        c, S, A = self.config, self.num_seeds, self.num_actions
+        K = c.ensemble_size if members is None else members
         if self._is_mlp:
-            net = StackedMLP(S, K, int(np.prod(self.obs_shape)), c.hidden_size, A, "relu")
+            net = StackedMLP(S, K, int(np.prod(self.obs_shape)), c.hidden_size, A, c.activation)
             net.binary_input = self.binary_obs
             fan_in_init_(net, init)
         else:
@@ -238,7 +232,7 @@ class ValueAgent(abc.ABC):
                 raise ValueError(f"network='conv' needs image observations (H, W, C), got shape {self.obs_shape}")
             net = StackedConvNet(S, K, self.obs_shape, A, hidden=c.hidden_size)
             net.default_init_(init)
-        return net
+        return net.to(self.device)
 
     def _obs_tensor(self, obs: np.ndarray) -> Tensor:
         """Env observations ``[S*E, ...]`` as the network's ``[S, E, ...]`` float input."""
@@ -256,19 +250,81 @@ class ValueAgent(abc.ABC):
         """The loss per seed ``[S]`` (summed over seeds for one backward pass) and statistics
         (``q_mean`` at least)."""
 
-    def act(self, q: Tensor, epsilon: float, draws: dict[str, np.ndarray]) -> Tensor:
-        """Actions ``[S, E]`` from the online values ``q`` ``[S, K, E, A]``; ``draws`` holds this
-        step's uniforms per seed (``coin``, ``random_action``, ``tie``)."""
+    # ---- hooks: an agent overrides what is its own; the defaults are DQN's --------------------
+
+    def build_distribution(self, init: Sequence[torch.Generator]) -> Any:
+        """The distribution over Q the agent trains (a ``QDistribution``): K members, with
+        randomized priors when ``prior_scale`` > 0 (the prior drawn after the members)."""
         c = self.config
-        if c.thompson:
-            S, K, E, A = q.shape
-            active = torch.from_numpy(self.active).to(self.device)
-            q = q.gather(1, active.view(S, 1, E, 1).expand(S, 1, E, A))[:, 0]
-        else:
-            q = q.mean(1)
+        net = self._network(init)
+        prior = self._network(init) if c.prior_scale > 0 else None
+        return Ensemble(net, prior, c.prior_scale)
+
+    def build_optimizer(self) -> Any:
+        c = self.config
+        return make_optimizer(c.optimizer, self.parameters, c.optimizer_eps)
+
+    def transition_noise(self) -> list[TransitionNoise]:
+        """What is drawn for, and stored with, each transition: bootstrap masks (K > 1 and
+        ``mask_prob`` < 1), then reward perturbations (``reward_noise`` > 0)."""
+        c, K = self.config, self.config.ensemble_size
+        noises = []
+        if K > 1 and c.mask_prob < 1:
+            noises.append(TransitionNoise("mask", K, "bernoulli", c.mask_prob))
+        if c.reward_noise > 0:
+            noises.append(TransitionNoise("noise", K, "normal"))
+        return noises
+
+    def episode_policy(self) -> Any:
+        """What each env acts on for a whole episode (``explore.MemberPerEpisode`` or
+        ``SnapshotPerEpisode``), or None to act on the mean over members. Default: one member
+        per episode when ``thompson``."""
+        if self.config.thompson:
+            return MemberPerEpisode(self.generators["members"], self.config.num_envs, self.config.ensemble_size)
+        return None
+
+    def on_episode_end(self, ended: np.ndarray, t: int) -> None:
+        """Called after vector step ``t`` of an iteration in which some episodes ended (``ended``
+        [S, E]): redraws those envs' episode policy."""
+        if self.policy is not None:
+            self.policy.episode_end(ended, t)
+
+    def acting_values(self, obs: Tensor) -> Tensor:
+        """The values each env acts on ``[S, E, A]`` (``obs`` [S, E, ...])."""
+        if isinstance(self.policy, MemberPerEpisode):
+            return self.policy.values(self.online.values(obs))
+        if self.policy is not None:
+            return self.policy.values(obs)
+        return self.online.values(obs).mean(1)
+
+    def evaluation_values(self, obs: Tensor) -> Tensor:
+        """The values greedy evaluation acts on ``[S, n, A]``: the mean over members."""
+        return self.online.values(obs).mean(1)
+
+    def act(self, obs: Tensor, epsilon: float, draws: dict[str, np.ndarray]) -> Tensor:
+        """Actions ``[S, E]``, epsilon-greedy on ``acting_values``; ``draws`` holds this step's
+        uniforms per seed (``coin``, ``random_action``, ``tie``)."""
+        q = self.acting_values(obs)
         to = lambda x: torch.from_numpy(x).to(self.device)  # noqa: E731
         random_actions = (to(draws["random_action"]) * self.num_actions).long().clamp_(max=self.num_actions - 1)
         return epsilon_greedy(q, epsilon, to(draws["coin"]), random_actions, to(draws["tie"]))
+
+    def gradient_step(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """One update on ``batch``: the loss's gradient (per-seed clipping) and an optimiser step.
+        Returns the update's statistics, ``td_loss`` [S] among them."""
+        c = self.config
+        loss, stats = self.loss(batch)
+        for p in self.parameters:
+            p.grad.zero_()
+        loss.sum().backward()  # seeds share no parameters: each seed gets its own gradient
+        if c.max_grad_norm > 0:
+            stats["grad_norm"] = clip_grad_norm_per_seed_(self.parameters, self.num_seeds, c.max_grad_norm)
+        self.optimizer.step(c.learning_rate)
+        stats["td_loss"] = loss.detach()
+        return stats
+
+    def refresh_target(self) -> None:
+        self.target.copy_from(self.online, self.config.target_tau)
 
     def draw_uniforms(self, stream: str, shape: tuple[int, ...]) -> Tensor:
         """``[S, *shape]`` uniforms on the device, seed ``s``'s from its own ``stream``."""
@@ -281,25 +337,22 @@ class ValueAgent(abc.ABC):
         return float(linear_epsilon(self.env_steps, c.epsilon_start, c.epsilon_end, c.epsilon_decay_steps,
                                     delay=c.learning_starts))
 
-    def collect(self) -> dict[str, np.ndarray]:
-        """One iteration: ``8192 / E`` vector steps, learning as it goes."""
+    def run_iteration(self) -> dict[str, np.ndarray]:
+        """One iteration: ``iteration_steps / E`` vector steps, learning as it goes."""
         with flush_denormals():
-            return self._collect()
+            return self._run_iteration()
 
-    def _collect(self) -> dict[str, np.ndarray]:
-        c, S, E, K = self.config, self.num_seeds, self.config.num_envs, self.config.ensemble_size
+    def _run_iteration(self) -> dict[str, np.ndarray]:
+        c, S, E = self.config, self.num_seeds, self.config.num_envs
         T = c.iteration_steps // E
         act = uniforms(self.generators["actions"], (3, T, E))  # coin, random action, tie-break
-        members = uniforms(self.generators["members"], (T, E)) if c.thompson else None
+        if self.policy is not None:
+            self.policy.start_iteration(T)
         # Updates this iteration, known in advance: their minibatch uniforms are drawn up front.
-        updates = sum(1 for t in range(T) if self.env_steps + (t + 1) * E >= c.learning_starts
-                      and (self.replay.count + t + 1) % c.train_every == 0)
-        sample = uniforms(self.generators["replay"], (max(updates, 1), c.batch_size))
-        noise_draws = {}
-        if "mask" in self.replay.extras:
-            noise_draws["mask"] = (uniforms(self.generators["noise"], (T, E, K)) < c.mask_prob).astype(np.float32)
-        if "noise" in self.replay.extras:
-            noise_draws["noise"] = normals(self.generators["noise"], (T, E, K)).astype(np.float32)
+        steps = sum(1 for t in range(T) if self.env_steps + (t + 1) * E >= c.learning_starts
+                    and (self.replay.count + t + 1) % c.train_every == 0)
+        sample = uniforms(self.generators["replay"], (max(steps * c.updates_per_step, 1), c.batch_size))
+        noise_draws = {noise.name: noise.draw(self.generators["noise"], T, E) for noise in self.noises}
 
         self.episodes.start_update()
         self._sums = {}
@@ -310,8 +363,7 @@ class ValueAgent(abc.ABC):
             epsilon = 1.0 if warm else self.epsilon()
             draws = {"coin": act[:, 0, t], "random_action": act[:, 1, t], "tie": act[:, 2, t]}
             with torch.no_grad():
-                q = self.online.values(self._obs_tensor(obs))
-                action = self.act(q, epsilon, draws).view(-1).cpu().numpy()
+                action = self.act(self._obs_tensor(obs), epsilon, draws).view(-1).cpu().numpy()
             next_obs, reward, terminated, truncated, info = self.env.step(action)
             done = terminated | truncated
             successor = next_obs
@@ -321,36 +373,38 @@ class ValueAgent(abc.ABC):
             self.replay.add(obs.reshape(S, E, -1), action, reward, successor.reshape(S, E, -1), terminated, done,
                             {name: draw[:, t] for name, draw in noise_draws.items()})
             self.episodes.step(reward, done)
-            if members is not None and done.any():
-                fresh = np.minimum((members[:, t] * K).astype(np.int64), K - 1)
-                ended = done.reshape(S, E)
-                self.active[ended] = fresh[ended]
+            if done.any():
+                self.on_episode_end(done.reshape(S, E), t)
             self.obs = next_obs
             self.env_steps += E
             if self.env_steps >= c.learning_starts and self.replay.count % c.train_every == 0:
-                self._learn_step(sample[:, u])
-                u += 1
+                for _ in range(c.updates_per_step):
+                    self.learn_step(sample[:, u])
+                    u += 1
         return self.episodes.finish_update()
 
-    def _learn_step(self, sample_uniforms: np.ndarray) -> None:
+    def learn_step(self, sample_uniforms: np.ndarray) -> None:
+        """One gradient update on a minibatch drawn with ``sample_uniforms`` [S, B], then the
+        target refresh when due. A non-finite loss ends the job ``diverged`` at once, naming the
+        gradient update, rather than acting on NaN values for the rest of the iteration."""
         c = self.config
         batch = self.replay.sample(sample_uniforms, c.n_step, c.gamma, c.bootstrap_truncation, self.device)
-        loss, stats = self.loss(batch)
-        for p in self.parameters:
-            p.grad.zero_()
-        loss.sum().backward()  # seeds share no parameters: each seed gets its own gradient
-        if c.max_grad_norm > 0:
-            stats["grad_norm"] = clip_grad_norm_per_seed_(self.parameters, self.num_seeds, c.max_grad_norm)
-        self.optimizer.step(c.learning_rate)
+        stats = self.gradient_step(batch)
         self.gradient_updates += 1
+        loss = stats["td_loss"]
+        if not bool(torch.isfinite(loss).all()):
+            from ebo_bench.runner import DivergedError  # the runner's error, so the job ends diverged
+
+            bad = [seed for seed, ok in zip(self.seeds, torch.isfinite(loss).tolist(), strict=True) if not ok]
+            raise DivergedError(bad, self.update_index,
+                                f"td_loss is not finite at gradient update {self.gradient_updates}")
         if self.gradient_updates % c.target_period == 0:
-            self.target.copy_from(self.online, c.target_tau)
-        stats["td_loss"] = loss.detach()
+            self.refresh_target()
         for name, value in stats.items():
             self._sums[name] = self._sums.get(name, 0) + value.detach()
         self._sums["updates"] = self._sums.get("updates", 0) + 1
 
-    def learn(self) -> dict[str, np.ndarray]:
+    def finish_iteration(self) -> dict[str, np.ndarray]:
         """The iteration's statistics (means over its gradient updates; absent, so not recorded,
         for an iteration that ends before learning starts) and the greedy evaluation return."""
         S = self.num_seeds
@@ -383,7 +437,7 @@ class ValueAgent(abc.ABC):
         shape = (S, n, *((-1,) if self._is_mlp else self.obs_shape))
         for _ in range(env.task.max_steps_in_episode + 1):
             x = torch.from_numpy(np.asarray(obs, dtype=np.float32)).view(shape).to(self.device)
-            q = self.online.values(x).mean(1)  # [S, n, A]
+            q = self.evaluation_values(x)  # [S, n, A]
             ties = torch.from_numpy(uniforms(tie_generator, (n,))).to(self.device)
             action = epsilon_greedy(q, 0.0, torch.ones_like(ties), torch.zeros_like(ties, dtype=torch.int64), ties)
             obs, reward, terminated, truncated, _ = env.step(action.view(-1).cpu().numpy())
@@ -404,13 +458,13 @@ class ValueAgent(abc.ABC):
             "gradient_updates": self.gradient_updates,
             "env_steps": self.env_steps,
             "online": self.online.state_dict(),
-            "target": self.target.net.state_dict(),
+            "target": self.target.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict(),
             "generators": {name: [g.get_state() for g in gens] for name, gens in self.generators.items()},
             "env": self.env.get_state(),  # arrays and plain values: a checkpoint never holds code
             "obs": np.array(self.obs),
-            "active": self.active.copy(),
+            "policy": None if self.policy is None else self.policy.state_dict(),
             "episodes": self.episodes.state_dict(),
         }
 
@@ -419,7 +473,7 @@ class ValueAgent(abc.ABC):
         self.gradient_updates = int(state["gradient_updates"])
         self.env_steps = int(state["env_steps"])
         self.online.load_state_dict(state["online"])
-        self.target.net.load_state_dict(state["target"])
+        self.target.load_state_dict(state["target"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
         for name, gens in self.generators.items():
@@ -427,7 +481,8 @@ class ValueAgent(abc.ABC):
                 g.set_state(g_state)
         self.env.set_state(state["env"])
         self.obs = np.array(state["obs"])
-        self.active = np.array(state["active"], dtype=np.int64)
+        if self.policy is not None:
+            self.policy.load_state_dict(state["policy"])
         self.episodes.load_state_dict(state["episodes"])
 
     def save(self) -> bytes:

@@ -106,7 +106,7 @@ class CenteredRMSprop:
     load_state_dict = Adam.load_state_dict
 
 
-OPTIMIZERS = {"adam": Adam, "rmsprop": CenteredRMSprop}
+OPTIMIZER_NAMES = ("adam", "rmsprop")
 
 
 def make_optimizer(name: str, parameters: Sequence[Tensor], eps: float) -> Adam | CenteredRMSprop:
@@ -116,4 +116,4 @@ def make_optimizer(name: str, parameters: Sequence[Tensor], eps: float) -> Adam 
         return Adam(parameters, eps=eps, numpy_sqrt=True)
     if name == "rmsprop":
         return CenteredRMSprop(parameters, eps=eps)
-    raise ValueError(f"optimizer={name!r} is not one of {sorted(OPTIMIZERS)}")
+    raise ValueError(f"optimizer={name!r} is not one of {list(OPTIMIZER_NAMES)}")

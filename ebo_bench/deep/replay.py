@@ -12,11 +12,43 @@ memory and of the checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
+
+from ebo_bench.deep.explore import normals, uniforms
+
+
+@dataclasses.dataclass(frozen=True)
+class TransitionNoise:
+    """Randomness drawn for each transition when it is stored, and kept with it (a replay extra
+    ``name`` of shape ``[members]``): ``bernoulli`` bootstrap masks ``m_k ~ Bernoulli(p)`` or
+    ``normal`` reward perturbations ``z_k ~ N(0, 1)`` (BootDQN's, the Langevin DQN's).
+
+    An iteration's draws ``[S, T, E, members]`` come from the seeds' ``noise`` stream when it
+    starts, in the order the agent lists its noises."""
+
+    name: str
+    members: int
+    kind: str  # "bernoulli" | "normal"
+    p: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("bernoulli", "normal"):
+            raise ValueError(f"transition noise kind={self.kind!r} is not one of ['bernoulli', 'normal']")
+
+    @property
+    def spec(self) -> tuple[tuple[int, ...], Any]:
+        return (self.members,), np.float32
+
+    def draw(self, generators: Sequence[torch.Generator], steps: int, envs: int) -> np.ndarray:
+        if self.kind == "bernoulli":
+            return (uniforms(generators, (steps, envs, self.members)) < self.p).astype(np.float32)
+        return normals(generators, (steps, envs, self.members)).astype(np.float32)
 
 
 class Replay:

@@ -34,8 +34,8 @@ def test_committed_cpu_tier_cell_is_reproduced_exactly(name, algo, clip, env, up
     agent = make_agent(algo, make_env, seeds, {"clip_eps": clip, "total_timesteps": updates * 8192})
     curves = []
     for _ in range(updates):
-        metrics = agent.collect()
-        metrics.update(agent.learn())
+        metrics = agent.run_iteration()
+        metrics.update(agent.finish_iteration())
         curves.append(metrics["paper_metric"])
     got = np.array(curves, dtype=np.float64).T
     np.testing.assert_array_equal(got, recorded.paper_metric.to_numpy().reshape(len(seeds), updates))

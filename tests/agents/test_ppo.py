@@ -174,7 +174,7 @@ def test_prior_networks_get_no_gradient_and_enter_the_values():
     agent = P.ecppo(cartpole(), [0, 1], SMALL)
     prior_before = [p.detach().clone() for p in agent.prior.layers()]
     critic_before = agent.critic.w2.detach().clone()
-    agent.collect()
+    agent.run_iteration()
     # The stored values are f_k + beta p_k: the trainable part alone differs by the prior.
     obs = agent.rollout["obs"].view(2, -1, 4)[:, :5].float()
     with torch.no_grad():
@@ -182,7 +182,7 @@ def test_prior_networks_get_no_gradient_and_enter_the_values():
         p = agent.prior(obs)[..., 0]
     np.testing.assert_allclose(agent.rollout["values"][:, :, :5].numpy(), (f + p).numpy(), rtol=1e-5, atol=1e-6)
     assert p.abs().max() > 1e-3
-    agent.learn()
+    agent.finish_iteration()
     for before, p in zip(prior_before, agent.prior.layers(), strict=True):
         assert not p.requires_grad and p.grad is None
         assert torch.equal(before, p)
@@ -196,13 +196,13 @@ def test_seed_independence():
     together = P.ecppo(cartpole(), [0, 1], SMALL)
     alone = P.ecppo(cartpole(), [1], SMALL)
     for update in range(2):
-        m_together = {**together.collect()}
-        m_alone = {**alone.collect()}
+        m_together = {**together.run_iteration()}
+        m_alone = {**alone.run_iteration()}
         assert torch.equal(together.rollout["actions"][1], alone.rollout["actions"][0]), f"update {update}"
         np.testing.assert_allclose(together.rollout["advantages"][1].numpy(), alone.rollout["advantages"][0].numpy(),
                                    rtol=1e-5, atol=1e-6)
-        m_together.update(together.learn())
-        m_alone.update(alone.learn())
+        m_together.update(together.finish_iteration())
+        m_alone.update(alone.finish_iteration())
         for name in ("paper_metric", "policy_loss", "value_loss", "entropy", "total_loss", "grad_norm",
                      "uncertainty_mean", "clip_range_mean", "clip_fraction"):
             np.testing.assert_allclose(m_together[name][1], m_alone[name][0], rtol=1e-5, atol=1e-7, err_msg=name)
@@ -212,8 +212,8 @@ def test_seed_independence():
 
 def test_ecppo_metrics_and_clip_range_bounds():
     agent = P.ecppo(cartpole(), [0], SMALL)
-    agent.collect()
-    metrics = agent.learn()
+    agent.run_iteration()
+    metrics = agent.finish_iteration()
     c = agent.config.clip_eps
     assert 0.5 * c < metrics["clip_range_mean"][0] < 2.0 * c
     assert metrics["uncertainty_mean"][0] > 0
@@ -224,8 +224,8 @@ def test_learning_rate_anneals_as_purejaxrl():
     agent = P.ppo(cartpole(), [0], SMALL)  # 4 updates
     rates = []
     for _ in range(4):
-        agent.collect()
-        rates.append(agent.learn()["learning_rate"][0])
+        agent.run_iteration()
+        rates.append(agent.finish_iteration()["learning_rate"][0])
     np.testing.assert_allclose(rates, [5e-3 * (1 - u / 4) for u in range(4)])
 
 
@@ -243,7 +243,7 @@ def test_truncation_bootstraps_from_the_final_observation():
 
     make_env = lambda n: Recording(task_path("CartPole-v1"), num_envs=n, max_steps_in_episode=5)  # noqa: E731
     agent = P.ppo(make_env, [0], {**SMALL, "bootstrap_truncation": True})
-    agent.collect()
+    agent.run_iteration()
     ro, c = agent.rollout, agent.config
     E = c.num_envs
     advantages = ro["advantages"][0, 0].view(c.num_steps, E)
@@ -280,9 +280,9 @@ def test_config_errors_name_the_bad_value():
 def test_laplace_ecppo_updates_its_fisher():
     agent = P.laplace_ecppo(cartpole(), [0, 1], SMALL)
     fisher_before = [f.clone() for f in agent.laplace.fisher]
-    agent.collect()
+    agent.run_iteration()
     assert agent.rollout["values"].shape[1] == 6  # mean critic + 5 candidates
-    metrics = agent.learn()
+    metrics = agent.finish_iteration()
     assert metrics["uncertainty_mean"][0] > 0
     for before, after in zip(fisher_before, agent.laplace.fisher, strict=True):
         assert (after >= 0.5 * before).all()  # the EMA keeps at least (1 - alpha)^steps of the prior...
@@ -326,8 +326,8 @@ def test_short_cartpole_run_beats_the_random_policy():
 
     agent = P.ppo(cartpole(), [0, 1], {"total_timesteps": 64 * 128 * 5})
     for _ in range(5):
-        metrics = agent.collect()
-        agent.learn()
+        metrics = agent.run_iteration()
+        agent.finish_iteration()
     # After 5 updates of the paper's configuration both seeds' finished episodes average well
     # above the random policy (and so does the paper's metric, which lags behind them).
     assert (metrics["episode_return_mean"] > 2.5 * random_return).all(), metrics["episode_return_mean"]
@@ -358,12 +358,12 @@ def test_adam_matches_torch_adam():
 def test_restored_agent_continues_identically(variant):
     make = getattr(P, variant)
     original = make(cartpole(), [2, 5], SMALL)
-    original.collect()
-    original.learn()
+    original.run_iteration()
+    original.finish_iteration()
     restored = make(cartpole(), [2, 5], SMALL)
     restored.restore(original.save())
     for agent in (original, restored):
-        agent.metrics = {**agent.collect(), **agent.learn()}
+        agent.metrics = {**agent.run_iteration(), **agent.finish_iteration()}
     assert torch.equal(original.rollout["actions"], restored.rollout["actions"])
     for name, value in original.metrics.items():
         np.testing.assert_array_equal(value, restored.metrics[name], err_msg=name)
@@ -378,7 +378,7 @@ def test_binary_observations_are_stored_in_a_byte_without_changing_training(monk
 
     def run():
         agent = P.ecppo(catch, [0, 1], SMALL)
-        metrics = {**agent.collect(), **agent.learn()}
+        metrics = {**agent.run_iteration(), **agent.finish_iteration()}
         return agent, metrics
 
     compact, compact_metrics = run()

@@ -30,8 +30,8 @@ def env_factory(task: str = "CartPole-v1", gymnax_compat: str = "0.0.x", **param
 def run(agent, updates: int) -> list[dict]:
     rows = []
     for _ in range(updates):
-        metrics = agent.collect()
-        metrics.update(agent.learn())
+        metrics = agent.run_iteration()
+        metrics.update(agent.finish_iteration())
         rows.append(metrics)
     return rows
 
@@ -185,7 +185,7 @@ def test_thompson_member_changes_only_when_that_envs_episode_ends():
     real_step, real_act = agent.env.step, agent.act
 
     def act(q, epsilon, draws):
-        actives.append(agent.active.copy())
+        actives.append(agent.policy.active.copy())
         return real_act(q, epsilon, draws)
 
     def step(actions):

@@ -44,8 +44,8 @@ def test_training_throughput(benchmark, request, algo, seeds):
                                 env_steps_per_call=agent.steps_per_update * seeds, threads=torch.get_num_threads())
 
     def update():
-        agent.collect()
-        agent.learn()
+        agent.run_iteration()
+        agent.finish_iteration()
 
     benchmark.pedantic(update, rounds=request.config.getoption("--train-updates"), iterations=1, warmup_rounds=1)
 

@@ -36,7 +36,7 @@ def test_value_agent_throughput(benchmark, request, algo):
     if algo == "bootdqn":
         settings["ensemble_size"] = 10
     agent = make_agent(algo, cartpole, list(range(SEEDS)), settings)
-    agent.collect()  # untimed: the replay fills past learning_starts
+    agent.run_iteration()  # untimed: the replay fills past learning_starts
     benchmark.group = "value-based training, CartPole-v1"
     benchmark.extra_info.update(kind="value_training", algo=algo, env="CartPole-v1", seeds=SEEDS,
                                 env_steps_per_call=VECTOR_STEPS * SEEDS, threads=torch.get_num_threads())
@@ -44,8 +44,8 @@ def test_value_agent_throughput(benchmark, request, algo):
 
     def iteration():
         start = time.process_time()
-        agent.collect()
-        agent.learn()
+        agent.run_iteration()
+        agent.finish_iteration()
         cpu.append(time.process_time() - start)
 
     benchmark.pedantic(iteration, rounds=3, iterations=1)

@@ -110,9 +110,9 @@ def run_one(algo: str, env: str, seeds: int, updates: int, profile: bool) -> dic
     cpu, wall = time.process_time(), time.perf_counter()
     for u in range(updates):
         t0 = time.perf_counter()
-        metric[u] = agent.collect()["paper_metric"]
+        metric[u] = agent.run_iteration()["paper_metric"]
         t1, c1 = time.perf_counter(), time.process_time()
-        agent.learn()
+        agent.finish_iteration()
         learn_s += time.perf_counter() - t1
         learn_cpu_s += time.process_time() - c1
         collect_s += t1 - t0
@@ -152,9 +152,9 @@ def profile_updates(agent, updates: int = 2) -> str:
     with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
         for _ in range(updates):
             with torch.profiler.record_function("collect"):
-                agent.collect()
+                agent.run_iteration()
             with torch.profiler.record_function("learn"):
-                agent.learn()
+                agent.finish_iteration()
     return prof.key_averages(group_by_input_shape=True).table(
         sort_by="self_cpu_time_total", row_limit=20, max_name_column_width=32, max_shapes_column_width=60)
 
