@@ -1,0 +1,329 @@
+"""Langevin DQN, Adam LMCDQN and EVE against independent references: each update written out by
+hand on a fixed minibatch, and the EBO property on the appendix B.1 MDP (one state, two actions,
+gamma 0.9): the distribution over Q that the agent's own update represents, run on a table until
+it mixes, against the fixed point ``ebo_bench.tabular`` computes (Theorem 4.3) for the likelihood
+and prior that update implements."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import ebo_bench  # noqa: F401  (registers the ids)
+from algorithms.langevin_dqn import LangevinAdam, langevin_noise_std
+from algorithms.lmcdqn import ASGLD
+from ebo_bench.agents import make_agent
+from ebo_bench.deep.distributions import DiagonalLaplace
+from ebo_bench.deep.nets import StackedConvNet, StackedMLP, fan_in_init_
+from ebo_bench.tabular.bellman import AffineOperator, policy_evaluation
+from ebo_bench.tabular.fixed_point import fixed_point_kronecker
+from ebo_bench.tabular.mdp import appendix_b1_mdp
+from envs.core import TaskVectorEnv
+from envs.registry import task_path
+
+
+def cartpole(n: int) -> TaskVectorEnv:
+    return TaskVectorEnv(task_path("CartPole-v1"), num_envs=n, gymnax_compat="1.0.1")
+
+
+# ---- the updates, written out -------------------------------------------------------------------
+
+
+def test_langevin_step_is_adam_then_the_preconditioned_noise_with_the_1_over_n_factor():
+    """``agent.py`` L137-147: after Adam, ``theta -= s sqrt(2 eta sqrt(1-b2^t)/(1-b1^t)/N) xi /
+    sqrt(sqrt(v) + eps)``, ``v`` uncorrected; here twice, so the bias corrections differ."""
+    torch.manual_seed(0)
+    theta0 = torch.randn(2, 3, 4, dtype=torch.float64)  # two seeds
+    grads = [torch.randn(2, 3, 4, dtype=torch.float64) for _ in range(2)]
+    lr, eps, s, N = 1e-2, 1e-6, 0.3, 250
+    p = theta0.clone()
+    optimizer = LangevinAdam([p], eps, [torch.Generator().manual_seed(seed) for seed in (5, 6)])
+    for g in grads:
+        p.grad = g.clone()
+        optimizer.step(lr, s, N)
+    # The reference, from the formulas and the same xi (each seed's own generator).
+    xi_gen = [torch.Generator().manual_seed(seed) for seed in (5, 6)]
+    theta, m, v = theta0.numpy().copy(), np.zeros((2, 3, 4)), np.zeros((2, 3, 4))
+    for t, g in enumerate(grads, start=1):
+        g = g.numpy()
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g**2
+        theta = theta - lr * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + eps)
+        xi = np.stack([torch.randn(12, generator=gen).double().numpy().reshape(3, 4) for gen in xi_gen])
+        scale = s * math.sqrt(2 * lr * math.sqrt(1 - 0.999**t) / (1 - 0.9**t) / N)
+        theta = theta - scale * xi / np.sqrt(np.sqrt(v) + eps)
+    np.testing.assert_allclose(p.numpy(), theta, rtol=1e-6, atol=1e-9)
+    assert langevin_noise_std(lr, 1, 0.9, 0.999, N) == pytest.approx(math.sqrt(2 * lr * math.sqrt(0.001) / 0.1 / N))
+
+
+def test_asgld_is_its_three_terms_with_uncorrected_moments():
+    """``lmc_dqn/optim.py`` L101-148: moments first, then ``-eta g``, ``-eta a m/(sqrt v + lambda)``,
+    ``+ s sqrt(2 eta) xi``."""
+    torch.manual_seed(1)
+    theta0 = torch.randn(1, 5, dtype=torch.float64)
+    grads = [torch.randn(1, 5, dtype=torch.float64) for _ in range(3)]
+    lr, a, s, lam = 1e-3, 0.1, 0.05, 1e-8
+    p = theta0.clone()
+    optimizer = ASGLD([p], [torch.Generator().manual_seed(9)], eps=lam, b1=0.9, b2=0.999, bias_factor=a,
+                      noise_scale=s)
+    for g in grads:
+        p.grad = g.clone()
+        optimizer.step(lr)
+    gen = torch.Generator().manual_seed(9)
+    theta, m, v = theta0.numpy()[0].copy(), np.zeros(5), np.zeros(5)
+    for g in grads:
+        g = g.numpy()[0]
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g**2
+        xi = torch.randn(5, generator=gen).double().numpy()
+        theta = theta - lr * g - lr * a * m / (np.sqrt(v) + lam) + s * math.sqrt(2 * lr) * xi
+    np.testing.assert_allclose(p.numpy()[0], theta, rtol=1e-9, atol=1e-12)
+
+
+def per_sample_square_gradients(net, x, weights):
+    """``mean_i g_i^2`` by one backward pass per sample (the definition), in the net's layout."""
+    B = x.shape[1]
+    total = [torch.zeros_like(p) for p in net.layers()]
+    for i in range(B):
+        out = net(x[:, i:i + 1])[:, 0]  # [S, 1, out]
+        grads = torch.autograd.grad((out * weights[:, i:i + 1]).sum(), net.layers())
+        for t, g in zip(total, grads, strict=True):
+            t += g.square() / B
+    return total
+
+
+@pytest.mark.parametrize("kind", ["mlp", "conv"])
+def test_fisher_is_the_mean_squared_per_sample_gradient_and_the_variance_its_ema(kind):
+    """EVE's (and Laplace-ECPPO's) precision update ``F <- (1-alpha) F + lambda_p + n mean g^2 /
+    sigma^2``, ``m <- (1-alpha) m + 1``; posterior variance ``m / F``; ``g`` of the taken action's
+    value, on both network kinds the core builds."""
+    torch.manual_seed(2)
+    S, B, A = 2, 6, 3
+    if kind == "mlp":
+        net = StackedMLP(S, 1, 5, 7, A, "relu")
+        fan_in_init_(net, [torch.Generator().manual_seed(s) for s in range(S)])
+        x = torch.randn(S, B, 5)
+    else:
+        net = StackedConvNet(S, 1, (5, 5, 2), A, hidden=8, channels=3)
+        net.default_init_([torch.Generator().manual_seed(s) for s in range(S)])
+        x = torch.rand(S, B, 5, 5, 2).round()
+    actions = torch.randint(0, A, (S, B))
+    weights = torch.nn.functional.one_hot(actions, A).float()
+    laplace = DiagonalLaplace(net, [torch.Generator().manual_seed(s) for s in range(S)], candidates=1,
+                              prior_scale=2.0, fisher_lr=0.1, target_sigma=0.5)
+    prior = [fan / 4.0 for fan in net.fan_ins()]
+    laplace.update(x, 40, weights)
+    expected = per_sample_square_gradients(net, x, weights)
+    for fisher, g2, lam in zip(laplace.fisher, expected, prior, strict=True):
+        torch.testing.assert_close(fisher, 0.9 * lam + lam + 40 * g2 / 0.25, rtol=1e-4, atol=1e-5)
+    assert laplace.count == pytest.approx(1.9)
+    for std, fisher in zip(laplace.std(), laplace.fisher, strict=True):
+        torch.testing.assert_close(std.reshape(-1), (1.9 / fisher).sqrt().reshape(-1))
+
+
+# ---- the EBO property on the appendix B.1 MDP ------------------------------------------------
+
+
+def b1_targets(q_target: torch.Tensor) -> torch.Tensor:
+    """Policy-evaluation targets ``R + gamma pi^T Q'`` of the appendix B.1 MDP per chain: [K, 2]."""
+    mdp, pi = appendix_b1_mdp()
+    R = torch.from_numpy(mdp.R[0])
+    return R + mdp.gamma * (q_target @ torch.from_numpy(pi[0]))[:, None]
+
+
+def fixed_point(noise_var: np.ndarray, shrink: np.ndarray | None = None):
+    """Theorem 4.3's fixed point of ``Q ~ N(c (R + gamma 1 pi^T q'), diag(noise_var))``."""
+    mdp, pi = appendix_b1_mdp()
+    B = policy_evaluation(mdp, pi)
+    c = np.ones(2) if shrink is None else shrink
+    return fixed_point_kronecker(AffineOperator(c[:, None] * B.A, c * B.b), np.diag(noise_var))
+
+
+def assert_matches(samples: np.ndarray, expected, mean_se: float = 5.0, cov_rtol: float = 0.08) -> None:
+    K = samples.shape[0]
+    se = np.sqrt(np.diag(expected.cov) / K)
+    np.testing.assert_array_less(np.abs(samples.mean(0) - expected.mean), mean_se * se + 1e-3)
+    np.testing.assert_allclose(np.cov(samples.T), expected.cov, rtol=cov_rtol, atol=0.01)
+
+
+def run_chains(optimizer_step, loss_fn, K: int, stages: int, steps: int, generator: torch.Generator,
+               start_mean: np.ndarray):
+    """K tabular chains ``theta [K, 2]`` (one-hot features: the network is the table), each with
+    its own paired target, copied every ``steps`` updates. They start from ``N(start_mean, 2 I)``
+    (the paper's initial spread around the fixed point's mean: the EBO keeps the mean where it is,
+    and the spread must contract to the fixed point's, at rate gamma^2 per stage)."""
+    start = torch.from_numpy(start_mean)[None]
+    theta = (start + torch.randn(K, 2, generator=generator, dtype=torch.float64) * math.sqrt(2.0)).requires_grad_()
+    optimizer = optimizer_step(theta)
+    for _ in range(stages):
+        y = b1_targets(theta.detach().clone())  # p_target <- p_main, then the targets it gives
+        for _ in range(steps):
+            theta.grad = None
+            loss = loss_fn(theta, y)
+            loss.sum().backward()
+            optimizer.step()
+    return theta.detach().numpy()
+
+
+def test_langevin_chains_reach_the_ebo_fixed_point_of_their_gaussian_likelihood_and_l2_prior():
+    """The Langevin step on N = 2 transitions (one per action), L2 term lambda: its stationary law
+    given the target, ``exp(-(N L + lambda sum mean theta^2) / s^2)``, is Gaussian with precision
+    ``(2 n_a + lambda) / s^2`` around ``2 n_a y_a / (2 n_a + lambda)``; iterated with the copy
+    step this is the EBO whose fixed point Theorem 4.3 gives."""
+    K, N, s, lam, lr = 1000, 2, math.sqrt(0.5), 0.5, 2e-3
+    generator = torch.Generator().manual_seed(3)
+
+    class Step:
+        def __init__(self, theta):
+            self.theta = theta
+            # The K chains as the members of one seed (one noise stream for all of them).
+            self.adam = LangevinAdam([theta], 1e-6, [torch.Generator().manual_seed(100)])
+
+        def step(self):
+            self.adam.step(lr, s, N)
+
+    def loss(theta, y):  # the agent's loss: mean TD^2 over the minibatch + (lambda / N) mean(theta^2)
+        return (theta - y).square().mean(1) + lam / N * theta.square().mean(1)
+
+    n_a = np.ones(2)  # one transition per action
+    expected = fixed_point(s**2 / (2 * n_a + lam), shrink=2 * n_a / (2 * n_a + lam))
+    samples = run_chains(Step, loss, K, stages=20, steps=1100, generator=generator, start_mean=expected.mean)
+    # The official step is an approximate sampler: its preconditioner 1 / sqrt(v) follows g^2 on
+    # the chain's own mixing time (b2 = 0.999) and has no correction term, and Adam's momentum sits
+    # in the drift, so the chain is wider than exp(-U / T). Measured here: variance +18-24% at
+    # these settings (+6-10% with b2 = 0.99999, +14-18% with b1 = 0); the mean is exact.
+    assert_matches(samples, expected, cov_rtol=0.35)
+    ratio = np.diag(np.cov(samples.T)) / np.diag(expected.cov)
+    assert np.all(ratio > 1.05), ratio  # the bias is there, and on the wide side
+
+
+def test_asgld_chains_with_no_bias_term_reach_the_ebo_fixed_point_at_temperature_s_squared():
+    """aSGLD's noise is unpreconditioned: with the bias factor a = 0 its stationary law is
+    ``exp(-L / s^2)``, for ``L`` the mean of two squared errors variance ``s^2`` per action. (With
+    a > 0 the extra drift ``a m / (sqrt v + lambda)`` has no matching noise: the chain is then
+    narrower than this law, by design of aSGLD, so a = 0 is the case with a closed form.)"""
+    K, s, lr = 2000, math.sqrt(0.2), 1e-2
+    generator = torch.Generator().manual_seed(4)
+
+    class Step:
+        def __init__(self, theta):
+            self.optimizer = ASGLD([theta], [torch.Generator().manual_seed(200)], eps=1e-8, b1=0.9, b2=0.999,
+                                   bias_factor=0.0, noise_scale=s)
+
+        def step(self):
+            self.optimizer.step(lr)
+
+    expected = fixed_point(np.full(2, s**2))
+    samples = run_chains(Step, lambda theta, y: (theta - y).square().mean(1), K, stages=25, steps=400,
+                         generator=generator, start_mean=expected.mean)
+    assert_matches(samples, expected)
+
+
+def test_eve_laplace_mean_stays_at_the_fixed_point_and_its_variance_is_the_likelihoods():
+    """EVE's update on a table (one-hot network, N = 2 transitions, R runs as seeds): MAP steps on
+    targets from a fresh target-posterior sample each update, the Fisher of Q(s, a), copies every C
+    updates. Its mean stays at Theorem 4.3's mean (started there); its diagonal variance is the
+    per-stage Laplace width ``1 / (lambda_p + N E[g^2] / sigma^2)``, Theorem 4.3's ``Sigma_eps``
+    for this likelihood: EVE does not carry the target's own spread into its posterior (the EBO
+    fixed point's covariance is wider, ``(I - A (x) A)^{-1} Sigma_eps``), which this checks too."""
+    runs, sigma, lam_scale, N = 400, 1.0, 2.0, 2
+    likelihood_var = 1.0 / (1.0 / lam_scale**2 + N * 0.5 / sigma**2)  # lambda_p + N E[g^2] / sigma^2, E[g^2] = 1/2
+    expected = fixed_point(np.full(2, likelihood_var))
+    table = torch.tensor(np.tile(expected.mean, (runs, 1)), dtype=torch.float64, requires_grad=True)
+
+    class Table:
+        """R one-member 'networks' Q(s, .) = table[r], with the core's per-sample-gradient interface."""
+        shape = (runs, 1, 1, 1, 2)
+
+        def layers(self):
+            return [table]
+
+        def member_views(self):
+            return [table.view(runs, 1, 2)]
+
+        def fan_ins(self):
+            return [1]
+
+        def mean_square_sample_gradients(self, x, weights):
+            return [weights.square().mean(1)], table.detach()[:, None].expand(runs, x.shape[1], 2)
+
+    laplace = DiagonalLaplace(Table(), [torch.Generator().manual_seed(r) for r in range(runs)], candidates=1,
+                              prior_scale=lam_scale, fisher_lr=0.05, target_sigma=sigma)
+    target_mean, target_fisher, target_count = table.detach().clone(), laplace.fisher[0].clone(), laplace.count
+    optimizer = torch.optim.Adam([table], lr=2e-2)
+    generator = torch.Generator().manual_seed(6)
+    weights = torch.eye(2, dtype=torch.float64).expand(runs, 2, 2)  # the two transitions' one-hot actions
+    mdp, pi = appendix_b1_mdp()
+    R, policy = torch.from_numpy(mdp.R[0]), torch.from_numpy(pi[0])
+    for _ in range(30):
+        for _ in range(150):
+            sample = target_mean + (target_count / target_fisher).sqrt() * torch.randn(runs, 2, generator=generator,
+                                                                                     dtype=torch.float64)
+            y = R + mdp.gamma * (sample @ policy)[:, None]  # theta~^- ~ q^-, then the targets
+            loss = (table - y).square().mean(1).sum()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            laplace.update(torch.zeros(runs, 2, 1), N, weights)
+        target_mean, target_fisher, target_count = table.detach().clone(), laplace.fisher[0].clone(), laplace.count
+    final = table.detach().numpy()
+    se = final.std(0) / np.sqrt(runs)
+    np.testing.assert_array_less(np.abs(final.mean(0) - expected.mean), 5 * se + 1e-3)
+    variance = (laplace.count / laplace.fisher[0]).numpy()
+    np.testing.assert_allclose(variance, likelihood_var, rtol=1e-3)
+    assert np.all(variance < np.diag(expected.cov))  # narrower than the EBO's fixed point
+
+
+# ---- agent settings and behaviour ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "overrides", "message"), [
+    ("langevin-dqn", {"noise_scale": -1.0}, r"noise_scale must be a finite number >= 0, got -1.0"),
+    ("langevin-dqn", {"variant": "huge"}, r"variant='huge' is not one of \['ensemble', 'point'\]"),
+    ("langevin-dqn", {"ensemble_size": 0}, r"ensemble_size must be a positive integer, got 0"),
+    ("langevin-dqn", {"updates_per_step": 0}, r"updates_per_step must be a positive integer, got 0"),
+    ("lmcdqn", {"updates_per_step": 0}, r"updates_per_step must be a positive integer, got 0"),
+    ("lmcdqn", {"noise_scale": float("nan")}, r"noise_scale must be a finite number >= 0"),
+    ("lmcdqn", {"beta2": 1.0}, r"beta2 must be in \[0, 1\), got 1.0"),
+    ("eve", {"posterior_prior_scale": 0.0}, r"posterior_prior_scale must be a finite number > 0, got 0.0"),
+    ("eve", {"return_sigma": -2.0}, r"return_sigma must be a finite number > 0"),
+    ("eve", {"fisher": "exact"}, r"fisher='exact' is not one of \['true', 'empirical'\]"),
+    ("eve", {"ensemble_size": 3}, r"ensemble_size must be 1"),
+])
+def test_bad_settings_are_one_clear_error(name, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        make_agent(name, cartpole, [0], overrides)
+
+
+def test_the_point_langevin_agent_takes_ten_steps_per_env_step_and_acts_on_a_frozen_snapshot():
+    agent = make_agent("langevin-dqn", cartpole, [0], {"variant": "point", "total_timesteps": 64,
+                                                        "iteration_steps": 64, "eval_episodes": 0})
+    assert agent.config.updates_per_step == 10 and agent.config.activation == "leaky_relu_0.1"
+    before = [p.clone() for p in agent.policy.net.layers()]
+    episodes = agent.policy.episode.copy()
+    agent.run_iteration()
+    assert agent.gradient_updates == 640
+    if (agent.policy.episode == episodes).all():  # no episode ended: the snapshot did not move
+        for p, q in zip(before, agent.policy.net.layers(), strict=True):
+            assert torch.equal(p, q)
+    else:  # a new episode acts on the chain's state when it started, not its initial one
+        assert any(not torch.equal(p, q) for p, q in zip(before, agent.policy.net.layers(), strict=True))
+
+
+def test_the_ensemble_langevin_agent_acts_on_one_chain_with_its_prior():
+    agent = make_agent("langevin-dqn", cartpole, [0], {"total_timesteps": 64, "iteration_steps": 64})
+    obs = agent._obs_tensor(agent.obs)
+    k = int(agent.policy.member[0, 0])
+    chain = agent.online.values(obs)[:, k]  # [S, E, A], prior included
+    torch.testing.assert_close(agent.acting_values(obs), chain)
+
+
+def test_eve_evaluates_on_its_posterior_mean_and_acts_on_a_sample():
+    agent = make_agent("eve", cartpole, [0], {"total_timesteps": 64, "iteration_steps": 64})
+    obs = agent._obs_tensor(agent.obs)
+    mean = agent.online.net(obs)[:, 0]
+    torch.testing.assert_close(agent.evaluation_values(obs), mean)
+    assert not torch.equal(agent.acting_values(obs), mean)  # a posterior sample, not the mean
