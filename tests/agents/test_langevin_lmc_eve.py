@@ -327,3 +327,21 @@ def test_eve_evaluates_on_its_posterior_mean_and_acts_on_a_sample():
     mean = agent.online.net(obs)[:, 0]
     torch.testing.assert_close(agent.evaluation_values(obs), mean)
     assert not torch.equal(agent.acting_values(obs), mean)  # a posterior sample, not the mean
+
+
+def test_a_diverging_chain_ends_the_job_diverged_at_the_gradient_update(tmp_path):
+    """Noise far too large: the TD loss stops being finite within the first iteration, and the job
+    ends ``diverged`` there, naming the gradient update, with nothing of that iteration recorded."""
+    from ebo_bench.results import ResultsStore
+    from ebo_bench.runner import train
+
+    settings = {"iteration_steps": 64, "learning_starts": 16, "batch_size": 8, "replay_capacity": 64,
+                "eval_episodes": 0, "hidden_size": 8, "noise_scale": 1e30}
+    with ResultsStore(tmp_path / "r.db") as store:
+        result = train("langevin-dqn", "CartPole-v1", [0, 1], store, overrides=settings, total_timesteps=128,
+                       progress=False)
+        job = store.jobs("langevin-dqn", "CartPole-v1")[0]
+        curves = store.conn.execute("SELECT COUNT(*) FROM curves").fetchone()[0]
+    assert result.status == "diverged" and result.diverged_update == 0
+    assert "td_loss is not finite at gradient update" in result.diverged_reason
+    assert job["status"] == "diverged" and curves == 0

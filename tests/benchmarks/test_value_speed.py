@@ -1,7 +1,8 @@
-"""Value-based training speed: total env-steps/s over 20 seeds of ``dqn`` and ``bootdqn`` (K = 10)
-on CartPole-v1 at their default training frequency (one gradient update per env step, bsuite's),
-and Stable-Baselines3's DQN (one seed) with the same network, batch, buffer and training
-frequency in the same run, when SB3 is installed.
+"""Value-based training speed: total env-steps/s of every value-based agent at its defaults
+(``bootdqn`` with K = 10; ``langevin-dqn`` in both variants; the point variant takes 10 gradient
+updates per env step) on CartPole-v1 over 1, 5 and 20 seeds, and Stable-Baselines3's DQN (one
+seed) with the same network, batch, buffer and training frequency in the same run, when SB3 is
+installed.
 
     python -m pytest tests/benchmarks/test_value_speed.py --benchmark-only -s
 
@@ -23,6 +24,8 @@ from envs.registry import task_path
 
 SEEDS = 20
 VECTOR_STEPS = 1024
+AGENTS = [("dqn", {}), ("bootdqn", {"ensemble_size": 10}), ("langevin-dqn", {}),
+          ("langevin-dqn", {"variant": "point"}), ("lmcdqn", {}), ("eve", {})]
 RATES: dict[str, float] = {}
 
 
@@ -30,16 +33,20 @@ def cartpole(n: int) -> TaskVectorEnv:
     return TaskVectorEnv(task_path("CartPole-v1"), num_envs=n, gymnax_compat="0.0.x")
 
 
-@pytest.mark.parametrize("algo", ["dqn", "bootdqn"])
-def test_value_agent_throughput(benchmark, request, algo):
-    settings = {"total_timesteps": 10**6, "iteration_steps": VECTOR_STEPS, "eval_episodes": 0}
-    if algo == "bootdqn":
-        settings["ensemble_size"] = 10
-    agent = make_agent(algo, cartpole, list(range(SEEDS)), settings)
+@pytest.mark.parametrize("seeds", [1, 5, SEEDS])
+@pytest.mark.parametrize(("algo", "overrides"), AGENTS, ids=["dqn", "bootdqn", "langevin-dqn", "langevin-dqn-point",
+                                                             "lmcdqn", "eve"])
+def test_value_agent_throughput(benchmark, request, algo, overrides, seeds):
+    settings = {"total_timesteps": 10**6, "iteration_steps": VECTOR_STEPS, "eval_episodes": 0, **overrides}
+    agent = make_agent(algo, cartpole, list(range(seeds)), settings)
     agent.run_iteration()  # untimed: the replay fills past learning_starts
-    benchmark.group = "value-based training, CartPole-v1"
-    benchmark.extra_info.update(kind="value_training", algo=algo, env="CartPole-v1", seeds=SEEDS,
-                                env_steps_per_call=VECTOR_STEPS * SEEDS, threads=torch.get_num_threads())
+    if agent.config.learning_starts > VECTOR_STEPS:  # eve's burn-in: past it before timing
+        for _ in range(agent.config.learning_starts // VECTOR_STEPS):
+            agent.run_iteration()
+    name = algo + "".join(f"+{k}={v}" for k, v in overrides.items() if k != "ensemble_size")
+    benchmark.group = f"value-based training, CartPole-v1, {seeds} seed(s)"
+    benchmark.extra_info.update(kind="value_training", algo=name, env="CartPole-v1", seeds=seeds,
+                                env_steps_per_call=VECTOR_STEPS * seeds, threads=torch.get_num_threads())
     cpu = []
 
     def iteration():
@@ -49,8 +56,9 @@ def test_value_agent_throughput(benchmark, request, algo):
         cpu.append(time.process_time() - start)
 
     benchmark.pedantic(iteration, rounds=3, iterations=1)
-    RATES[algo] = VECTOR_STEPS * SEEDS / benchmark.stats.stats.median
-    benchmark.extra_info["cpu_env_steps_per_s"] = VECTOR_STEPS * SEEDS / sorted(cpu)[len(cpu) // 2]
+    if seeds == SEEDS and not overrides.get("variant"):
+        RATES[algo] = VECTOR_STEPS * seeds / benchmark.stats.stats.median
+    benchmark.extra_info["cpu_env_steps_per_s"] = VECTOR_STEPS * seeds / sorted(cpu)[len(cpu) // 2]
 
 
 def test_stable_baselines3_dqn_one_seed(benchmark):
