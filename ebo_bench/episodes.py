@@ -17,8 +17,14 @@ class EpisodeStats:
     it) averaged over every env and step of an update, as the authors' ``process_out`` does.
     """
 
+    # Set to also report each finished episode's return, in order ("episode_returns": per seed a
+    # text of comma-separated returns, episodes ending on the same step in env order): what
+    # bsuite's DeepSea analysis needs per episode, off by default (it grows the database).
+    log_returns: bool = False
+
     def __init__(self, num_seeds: int, envs_per_seed: int):
         self.num_seeds, self.envs_per_seed = num_seeds, envs_per_seed
+        self._log: list[list[float]] = [[] for _ in range(num_seeds)]
         n = num_seeds * envs_per_seed
         self.episode_return = np.zeros(n)
         self.returned_episode_return = np.zeros(n)
@@ -32,6 +38,7 @@ class EpisodeStats:
         self._finished_sum[:] = 0
         self._finished_count[:] = 0
         self._steps = 0
+        self._log = [[] for _ in range(self.num_seeds)]
 
     def step(self, reward: np.ndarray, done: np.ndarray) -> None:
         """Account one step: ``reward`` and ``done`` (terminated or truncated), shape ``(n,)``."""
@@ -40,6 +47,9 @@ class EpisodeStats:
             self.returned_episode_return[done] = self.episode_return[done]
             self._finished_sum[done] += self.episode_return[done]
             self._finished_count[done] += 1
+            if self.log_returns:
+                for i in np.flatnonzero(done):
+                    self._log[i // self.envs_per_seed].append(float(self.episode_return[i]))
             self.episode_return[done] = 0.0
         self._metric_sum += self.returned_episode_return
         self._steps += 1
@@ -51,11 +61,14 @@ class EpisodeStats:
         count = per_seed(self._finished_count)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean_return = np.where(count > 0, per_seed(self._finished_sum) / np.maximum(count, 1), np.nan)
-        return {
+        metrics = {
             "paper_metric": per_seed(self._metric_sum) / (self._steps * self.envs_per_seed),
             "episode_return_mean": mean_return,
             "episodes_finished": count,
         }
+        if self.log_returns:
+            metrics["episode_returns"] = np.array([",".join(f"{r:.7g}" for r in log) for log in self._log])
+        return metrics
 
     def state_dict(self) -> dict[str, Any]:
         return {"episode_return": self.episode_return.copy(),

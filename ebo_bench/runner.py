@@ -106,13 +106,16 @@ def train(
     resume: bool = False,
     progress: bool = True,
     on_update: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+    record_episodes: bool = False,
 ) -> TrainResult:
     """Train ``algo`` on ``env`` for every seed in ``seeds`` at once; see the module docstring.
 
     Defaults are the paper's preset for the task (budget, env parameters, Gymnax 0.0.x);
     ``overrides`` are agent settings (e.g. ``{"clip_eps": 0.1}``). ``threads`` is torch's
     intra-op thread count, set here and recorded with the runs. ``on_update(update_index,
-    metrics)`` is called after each update is recorded.
+    metrics)`` is called after each update is recorded. ``record_episodes`` also records every
+    finished episode's return (the curve's ``episode_returns``, in the ``extra`` column): what
+    bsuite's DeepSea analysis reads.
     """
     from envs.core import TaskVectorEnv, keep_freed_memory_for_reuse
     from envs.registry import task_path
@@ -136,6 +139,8 @@ def train(
         return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
 
     agent = make_agent(algo, make_env, seeds, overrides, device)
+    if record_episodes:
+        agent.episodes.log_returns = True
     steps = agent.steps_per_update
     if total_timesteps is not None and total_timesteps != preset.total_timesteps and total_timesteps % steps:
         # Flooring it silently would record a budget the curve does not have.

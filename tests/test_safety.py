@@ -236,3 +236,18 @@ def test_the_schema_version_check_uses_an_independent_reader(tmp_path):
     assert conn.execute("PRAGMA application_id").fetchone()[0] == 0x45424F42
     assert conn.execute("SELECT status, diverged_update FROM jobs").fetchall() == [("diverged", 0)]
     conn.close()
+
+
+def test_recorded_episode_returns_are_every_finished_episode_in_order(tmp_path):
+    """``record_episodes``: each curve row holds the returns of the episodes that finished in its
+    update, which sum to the update's episode count times its mean return."""
+    import json
+
+    with ResultsStore(tmp_path / "db") as store:
+        small_train(store, seeds=(0, 1), updates=2, record_episodes=True)
+        rows = store.conn.execute("SELECT episodes_finished, episode_return_mean, extra FROM curves").fetchall()
+    assert len(rows) == 4
+    for count, mean, extra in rows:
+        returns = [float(r) for r in json.loads(extra)["episode_returns"].split(",")]
+        assert len(returns) == count and count > 0
+        assert sum(returns) / count == pytest.approx(mean, rel=1e-6)
