@@ -92,8 +92,13 @@ def changed_settings(name: str, task_id: str, config: Any) -> dict[str, Any]:
     if not has_default_config(name):
         return {}
     default = dataclasses.asdict(default_config(name, task_id, config))
-    return {key: value for key, value in dataclasses.asdict(config).items()
-            if key != "total_timesteps" and default.get(key) != value}
+    changed = {key: value for key, value in dataclasses.asdict(config).items()
+               if key != "total_timesteps" and default.get(key) != value}
+    # An agent with variants (a ``variant`` setting) is compared with its variant's defaults, and
+    # the variant itself names the run when it is not the agent's default one.
+    if getattr(config, "variant", None) != getattr(default_config(name, task_id), "variant", None):
+        changed["variant"] = config.variant
+    return changed
 
 
 def make_agent(name: str, make_env: Callable[[int], Any], seeds: Sequence[int],

@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "tabular": ("ebo_bench.tabular.command", "regenerate the paper's tabular EBO figures"),
     "leaderboard": ("ebo_bench.leaderboard_command", "regenerate leaderboard/ from the results database"),
     "sweep": ("ebo_bench.sweep_command", "train every agent x task cell into the results database"),
+    "deepsea": ("ebo_bench.deepsea_command", "bsuite's DeepSea ladder for any agents, and its score"),
 }
 
 # Line breaks as written: the formatter keeps the epilog's commands whole, so it wraps nothing.

@@ -1,0 +1,223 @@
+"""``ebo-bench deepsea``: bsuite's DeepSea experiment (``experiments/deep_sea``) for any registered
+agents, S seeds per size batched as everywhere else, and its analysis.
+
+Per agent and size it trains one job on ``DeepSea-bsuite`` (deterministic, ``size=N``) for
+``--episodes`` episodes per seed (every episode is exactly N steps, so N x episodes env steps,
+rounded up to whole iterations), recording every finished episode's return in the results
+database (the curve's ``episode_returns``). An episode is *bad* (bsuite: the agent took "left" on
+the diagonal) exactly when it missed the treasure, since going right on every row is the only way
+to it in the deterministic game; ``ebo_bench.deepsea.analysis`` applies bsuite's criterion on
+bsuite's logging schedule, the 2^N + 100 deadline and the score. Each job is resumable: rerunning
+the same command skips finished jobs, resumes interrupted ones and starts the rest.
+
+Runs do not stop once solved: every run trains its whole budget (bsuite's own runs do too), so a
+ladder costs ``sum_N N x episodes`` env steps per seed and agent (5.0M at bsuite's 21 sizes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+ENV = "DeepSea-bsuite"
+DEFAULT_SIZES = "10-50/2"
+
+
+def parse_sizes(text: str) -> list[int]:
+    """``"10,12,20"``, ``"10-50"`` (every size) or ``"10-50/2"`` (every second): sizes >= 1."""
+    sizes: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        span, _, step = part.partition("/")
+        low, dash, high = span.partition("-")
+        try:
+            values = [int(low)] if not dash else list(range(int(low), int(high) + 1, int(step or 1)))
+            if step and (not dash or int(step) < 1):
+                raise ValueError
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"sizes must be whole numbers, ranges a-b or a-b/step (e.g. 10,12 or 10-50/2), got {part!r}") from None
+        if not values or min(values) < 1:
+            raise argparse.ArgumentTypeError(f"a DeepSea size must be a whole number >= 1, got {part!r}")
+        sizes.extend(values)
+    if not sizes:
+        raise argparse.ArgumentTypeError(f"no sizes in {text!r}")
+    return sorted(set(sizes))
+
+
+def _episodes(text: str) -> int:
+    try:
+        value = int(float(text)) if float(text) == int(float(text)) else None
+    except (ValueError, OverflowError):
+        value = None
+    if value is None or value < 1:
+        raise argparse.ArgumentTypeError(f"the episode budget must be a whole number >= 1, got {text!r}")
+    return value
+
+
+def _agents(text: str) -> list[Any]:
+    """Sweep agent names, each optionally followed by ``+key=value`` settings (as a run is named,
+    e.g. ``langevin-dqn+variant=point``)."""
+    from ebo_bench.sweep import SweepAgent, parse_agent
+
+    agents = []
+    for name in filter(None, (n.strip() for n in text.split(","))):
+        base, *pairs = name.split("+")
+        try:
+            agent = parse_agent(base)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+        settings = []
+        for pair in pairs:
+            key, eq, value = pair.partition("=")
+            if not eq or not key:
+                raise argparse.ArgumentTypeError(f"{name!r}: a setting after '+' is key=value, got {pair!r}")
+            settings.append((key, value))
+        agents.append(SweepAgent(name if pairs else agent.name, agent.algo, (*agent.overrides, *settings)))
+    if not agents:
+        raise argparse.ArgumentTypeError(f"no agents in {text!r}")
+    return agents
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ebo_bench.train_command import parse_seeds
+
+    def seeds(text: str) -> list[int]:
+        try:
+            return parse_seeds(text)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    parser.add_argument("--algos", type=_agents, default=_agents("bootdqn,dqn"),
+                        help="comma-separated agents: registered names or <algo>-c<clip> (default: bootdqn,dqn)")
+    parser.add_argument("--sizes", type=parse_sizes, default=parse_sizes(DEFAULT_SIZES),
+                        help=f"DeepSea sizes N: a list, a-b or a-b/step (default: {DEFAULT_SIZES}, bsuite's 21)")
+    parser.add_argument("--seeds", type=seeds, default=[0, 1, 2],
+                        help="a count N (seeds 0..N-1), a list or ranges (default: 3; bsuite runs 1)")
+    parser.add_argument("--episodes", type=_episodes, default=10_000,
+                        help="episodes per run (default: 10,000, bsuite's)")
+    parser.add_argument("--gymnax", choices=("1.0.1", "0.0.x"), default="1.0.1",
+                        help="1.0.1 (default): a randomized action map, as bsuite's; 0.0.x: the paper's all-ones "
+                             "map, where action 1 is always 'right', so 'always right' is optimal and an agent "
+                             "biased to one action can solve every size without exploring")
+    parser.add_argument("--db", default="results/deepsea.db", help="results database (default: %(default)s)")
+    parser.add_argument("--out", default=None, help="write the analysis (tables, figure) to this folder")
+    parser.add_argument("--analyse-only", action="store_true", help="train nothing: analyse what the database holds")
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default: 1)")
+
+
+def budget(size: int, episodes: int, steps_per_iteration: int = 8192) -> int:
+    """Env steps per seed for ``episodes`` episodes of N steps, in whole iterations."""
+    return max(math.ceil(size * episodes / steps_per_iteration), 1) * steps_per_iteration
+
+
+def train_ladder(store: Any, agents: list[Any], sizes: list[int], seeds: list[int], episodes: int,
+                 gymnax_compat: str, threads: int = 1, echo=print) -> None:
+    """Every (agent, size) job, each resumed, skipped when finished, or started."""
+    from ebo_bench.runner import ResumeError, train
+
+    for agent in agents:
+        for size in sizes:
+            common = dict(overrides=dict(agent.overrides), total_timesteps=budget(size, episodes),
+                          env_kwargs={"size": size}, gymnax_compat=gymnax_compat, threads=threads,
+                          checkpoint_every=1, progress=False, record_episodes=True)
+            start = time.perf_counter()
+            try:
+                result = train(agent.algo, ENV, seeds, store, resume=True, **common)
+            except ResumeError as error:
+                if "already finished" in str(error) or "diverged" in str(error):
+                    echo(f"{agent.name} size {size}: done before")
+                    continue
+                result = train(agent.algo, ENV, seeds, store, **common)
+            echo(f"{agent.name} size {size}: {result.status} in {time.perf_counter() - start:.0f} s")
+            if result.status == "interrupted":
+                raise KeyboardInterrupt
+
+
+def episode_frame(store: Any, gymnax_compat: str | None = None) -> Any:
+    """One row per (agent, size, seed, episode) with its return and bad flag, from every DeepSea
+    job that recorded its episodes (agent named as the sweep names it)."""
+    import numpy as np
+    import pandas as pd
+
+    from ebo_bench.deepsea.analysis import bad_flags_from_returns
+    from ebo_bench.sweep import job_agent_name
+
+    frames = []
+    for job in store.jobs(env=ENV):
+        config = job["config"]
+        if gymnax_compat is not None and config.get("gymnax_compat") != gymnax_compat:
+            continue
+        if not config.get("env_kwargs", {}).get("deterministic", True):
+            continue  # a stochastic game's bad episodes are not its missed treasures
+        name, size = job_agent_name(job), int(config["env_kwargs"]["size"])
+        for seed, run_id in zip(job["seeds"], store.run_ids(job["job_id"]), strict=True):
+            texts = [row.get("episode_returns") for row in store.curve(run_id)]
+            if not texts or any(t is None for t in texts):
+                continue  # not recorded with its episodes
+            returns = np.array([float(r) for t in texts for r in t.split(",") if r], dtype=np.float64)
+            if returns.size == 0:
+                continue
+            frames.append(pd.DataFrame({"agent": name, "size": size, "seed": int(seed),
+                                        "episode": np.arange(1, returns.size + 1), "return": returns,
+                                        "bad": bad_flags_from_returns(returns)}))
+    if not frames:
+        return pd.DataFrame(columns=["agent", "size", "seed", "episode", "return", "bad"])
+    return pd.concat(frames, ignore_index=True)
+
+
+def analyse(frame: Any, episodes: int) -> tuple[Any, Any]:
+    from ebo_bench.deepsea.analysis import runs_from_frame, scores_table, solutions_table
+
+    runs = {key: counts[:episodes] for key, counts in runs_from_frame(frame).items()}
+    solutions = solutions_table(runs, episodes)
+    return solutions, scores_table(solutions)
+
+
+def markdown(solutions: Any, scores: Any, sizes_asked: list[int], episodes: int) -> str:
+    lines = ["| agent | sizes | runs | unfinished runs | score (95% bootstrap interval over seeds) |",
+             "| --- | --- | ---: | ---: | --- |"]
+    for row in scores.itertuples():
+        lines.append(f"| `{row.agent}` | {row.size_list} | {row.runs} | {row.unfinished} | "
+                     f"{row.score:.3f} [{row.low:.3f}, {row.high:.3f}] |")
+    partial = scores["unfinished"].sum() > 0 or any(
+        set(sizes_asked) - set(solutions[solutions.agent == agent]["size"]) for agent in scores["agent"])
+    note = ("**Partial ladder**: some runs are unfinished or some sizes missing; a score is over the sizes and "
+            "runs listed." if partial else "Every run finished its episode budget.")
+    return "\n".join([f"bsuite's DeepSea score ({episodes:,} episodes per run): the fraction of sizes solved "
+                      "before 2^N + 100 episodes, per seed then averaged.", "", *lines, "", note, ""])
+
+
+def run(args: argparse.Namespace) -> int:
+    from ebo_bench.results import ResultsStore
+
+    with ResultsStore(args.db) as store:
+        if not args.analyse_only:
+            try:
+                train_ladder(store, args.algos, args.sizes, args.seeds, args.episodes, args.gymnax, args.threads)
+            except KeyboardInterrupt:
+                print("interrupted: rerun the same command to continue")
+                return 130
+        frame = episode_frame(store, args.gymnax)
+    names = {agent.name for agent in args.algos}
+    frame = frame[frame["agent"].isin(names) & frame["size"].isin(args.sizes)]
+    if frame.empty:
+        print(f"no recorded DeepSea episodes of {sorted(names)} at sizes {args.sizes} in {args.db}")
+        return 1
+    solutions, scores = analyse(frame, args.episodes)
+    text = markdown(solutions, scores, args.sizes, args.episodes)
+    print(text)
+    if args.out:
+        from ebo_bench.deepsea.figure import ladder_figure
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        solutions.to_csv(out / "solutions.csv", index=False, float_format="%.6g")
+        scores.to_csv(out / "scores.csv", index=False, float_format="%.6g")
+        (out / "README.md").write_text("# DeepSea ladder\n\n" + text)
+        figure = ladder_figure(solutions, scores)
+        figure.savefig(out / "ladder.png", dpi=120)
+        print(f"wrote {out}/README.md, solutions.csv, scores.csv, ladder.png")
+    return 0
