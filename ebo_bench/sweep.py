@@ -117,7 +117,7 @@ def _value_text(value: Any) -> str:
 SUITES: dict[str, tuple[str, ...]] = {
     "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2", "laplace-ecppo-c0.2"),
     # The value-based agents on their bsuite / MinAtar defaults.
-    "value": ("dqn", "double-dqn", "bootdqn"),
+    "value": ("dqn", "double-dqn", "bootdqn", "langevin-dqn", "lmcdqn", "eve"),
 }
 # The leaderboard's paper tier: the tasks whose paper budget is at most 200 PPO updates, the ones
 # a small CPU trains at the full protocol (the other eleven have 1220 updates, several MinAtar).
@@ -126,7 +126,10 @@ PAPER_TIER_TASKS = ("CartPole-v1", "Catch-bsuite", "UmbrellaChain-bsuite", "Disc
 PAPER_SEEDS = 20
 # Rough cost of one update (iteration) relative to PPO's, for the time-left estimate only (measured
 # on CartPole at 20 seeds: a value-based iteration is 8192 gradient updates).
-COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0, "dqn": 15.0, "double-dqn": 15.0, "bootdqn": 150.0}
+# langevin-dqn (5 chains, batch 128), lmcdqn (as dqn) and eve (a Fisher pass per update): estimates
+# from their share of bootdqn's and dqn's work, not yet measured at 20 seeds.
+COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0, "dqn": 15.0, "double-dqn": 15.0, "bootdqn": 150.0,
+               "langevin-dqn": 75.0, "lmcdqn": 15.0, "eve": 40.0}
 
 
 @dataclasses.dataclass(frozen=True)

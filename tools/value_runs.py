@@ -17,8 +17,8 @@ import time
 
 SEEDS = [0, 1, 2, 3, 4]
 STEPS = 10 * 8192
-AGENTS = [("langevin-dqn", {}), ("langevin-dqn", {"variant": "point"}), ("lmcdqn", {}), ("eve", {}),
-          ("bootdqn", {}), ("dqn", {})]
+AGENTS = [("langevin-dqn", {}), ("lmcdqn", {}), ("eve", {}), ("bootdqn", {}), ("dqn", {})]
+POINT = ("langevin-dqn", {"variant": "point"})  # 10 gradient updates per env step: its cells come last
 TASKS = [("DeepSea-bsuite", {"size": 10}), ("DeepSea-bsuite", {"size": 20}), ("CartPole-v1", {})]
 
 
@@ -28,6 +28,8 @@ def cells():
             if env == "CartPole-v1" and algo in ("bootdqn", "dqn"):
                 continue  # their CartPole cells come from the value tier
             yield algo, overrides, env, env_kwargs
+    for env, env_kwargs in TASKS:
+        yield (*POINT, env, env_kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:
