@@ -8,7 +8,9 @@ Tables
     (device, torch threads), status and progress.
 ``runs``
     One row per seed of a job: algo, env, seed, full configuration (JSON), package version, git
-    revision, torch threads, device, start and end time, status, updates done.
+    revision, torch threads, device, CPU model, torch's CPU capability and the numerics in force
+    (``ebo_bench.numerics.platform()``: a curve's bits depend on them), start and end time,
+    status, updates done.
 ``curves``
     One row per update per run: env steps so far, the paper's metric, the mean return and number
     of episodes finished in the update, losses, and ECPPO's mean ``U_t``, mean clip range and
@@ -46,8 +48,10 @@ import numpy as np
 DEFAULT_PATH = Path("results") / "ebo_bench.db"
 APPLICATION_ID = 0x45424F42  # "EBOB"
 # 2: jobs.diverged_update, jobs.diverged_reason and the status diverged; 3: the value-based agents'
-# curve columns (td_loss, q_mean, epsilon, eval_return, gradient_updates)
-SCHEMA_VERSION = 3
+# curve columns (td_loss, q_mean, epsilon, eval_return, gradient_updates); 4: jobs' and runs'
+# cpu_model, cpu_capability and numerics (what a curve's last bits depend on)
+SCHEMA_VERSION = 4
+PLATFORM_COLUMNS = ("cpu_model", "cpu_capability", "numerics")
 VALUE_COLUMNS = (("td_loss", "REAL"), ("q_mean", "REAL"), ("epsilon", "REAL"), ("eval_return", "REAL"),
                  ("gradient_updates", "INTEGER"))
 BUSY_TIMEOUT_S = 600.0  # a writer waits this long for another's lock (a sweep's workers queue on it)
@@ -76,6 +80,9 @@ CREATE TABLE jobs (
     package_version TEXT,
     git_revision TEXT,
     torch_version TEXT,
+    cpu_model TEXT,                 -- e.g. AMD EPYC (/proc/cpuinfo)
+    cpu_capability TEXT,            -- torch.backends.cpu.get_cpu_capability(): AVX2, AVX512, ...
+    numerics TEXT,                  -- JSON: mode (native | reproducible), mkl_branch, numpy_simd
     started_at REAL NOT NULL,       -- unix time
     ended_at REAL,
     diverged_update INTEGER,        -- 0-based update whose loss or metric was not finite
@@ -92,6 +99,9 @@ CREATE TABLE runs (
     git_revision TEXT,
     torch_threads INTEGER NOT NULL,
     device TEXT NOT NULL,
+    cpu_model TEXT,
+    cpu_capability TEXT,
+    numerics TEXT,
     started_at REAL NOT NULL,
     ended_at REAL,
     status TEXT NOT NULL,
@@ -286,23 +296,26 @@ class ResultsStore:
         """A new job and one run per seed, status ``running``; returns ``(job_id, run_ids)``."""
         now = time.time()
         config_json = json.dumps(config, sort_keys=True)
+        machine = _platform_values(provenance)
         with self._sql("write to"), self.conn:
             cursor = self.conn.execute(
                 "INSERT INTO jobs (algo, env, seeds, config, config_hash, settings, num_updates, status, "
-                "package_version, git_revision, torch_version, started_at) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                "package_version, git_revision, torch_version, cpu_model, cpu_capability, numerics, started_at) "
+                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (algo, env, json.dumps(list(seeds)), config_json, config_hash, json.dumps(settings, sort_keys=True),
                  num_updates, "running", provenance.get("package_version"), provenance.get("git_revision"),
-                 provenance.get("torch_version"), now),
+                 provenance.get("torch_version"), *machine, now),
             )
             job_id = int(cursor.lastrowid)
             run_ids = []
             for seed in seeds:
                 cursor = self.conn.execute(
                     "INSERT INTO runs (job_id, algo, env, seed, config, package_version, git_revision, "
-                    "torch_threads, device, started_at, status) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                    "torch_threads, device, cpu_model, cpu_capability, numerics, started_at, status) "
+                    "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (job_id, algo, env, int(seed), config_json, provenance.get("package_version"),
                      provenance.get("git_revision"), int(settings["torch_threads"]), str(settings["device"]),
-                     now, "running"),
+                     *machine, now, "running"),
                 )
                 run_ids.append(int(cursor.lastrowid))
         return job_id, run_ids
@@ -390,7 +403,8 @@ class ResultsStore:
     def runs(self, job_id: int) -> list[dict[str, Any]]:
         with self._sql("read"):
             rows = self.conn.execute("SELECT * FROM runs WHERE job_id = ? ORDER BY run_id", (job_id,)).fetchall()
-        return [{**dict(r), "config": json.loads(r["config"])} for r in rows]
+        return [{**dict(r), "config": json.loads(r["config"]),
+                 "numerics": json.loads(r["numerics"]) if r["numerics"] else None} for r in rows]
 
     def curve(self, run_id: int) -> list[dict[str, Any]]:
         """The run's curve rows in update order (``extra`` decoded into the row)."""
@@ -420,6 +434,10 @@ def _migrate(conn: sqlite3.Connection, version: int) -> None:
     if version < 3:
         for name, kind in VALUE_COLUMNS:
             conn.execute(f"ALTER TABLE curves ADD COLUMN {name} {kind}")
+    if version < 4:  # older jobs' machines were not recorded: their columns stay NULL
+        for table in ("jobs", "runs"):
+            for name in PLATFORM_COLUMNS:
+                conn.execute(f"ALTER TABLE {table} ADD COLUMN {name} TEXT")
     conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
 
@@ -445,10 +463,19 @@ def discard_if_unused(path: str | Path, existed_before: bool) -> None:
                 Path(f"{path}{suffix}").unlink()
 
 
+def _platform_values(provenance: dict[str, Any]) -> tuple[Any, Any, Any]:
+    """``(cpu_model, cpu_capability, numerics JSON)`` of a provenance dict (None where absent)."""
+    numerics = provenance.get("numerics")
+    return (provenance.get("cpu_model"), provenance.get("cpu_capability"),
+            None if numerics is None else json.dumps(numerics, sort_keys=True))
+
+
 def _job_dict(row: sqlite3.Row) -> dict[str, Any]:
     job = dict(row)
     for key in ("seeds", "config", "settings"):
         job[key] = json.loads(job[key])
+    if job.get("numerics"):
+        job["numerics"] = json.loads(job["numerics"])
     return job
 
 

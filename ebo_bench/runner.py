@@ -125,6 +125,9 @@ def train(
     if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
     device = check_device(device)
+    from ebo_bench import numerics
+
+    numerics.check()  # a run recorded as reproducible must be
     preset = paper_preset(env)
     env_kwargs = {**preset.env_kwargs, **(env_kwargs or {})}
     gymnax_compat = gymnax_compat or preset.gymnax_compat
@@ -359,9 +362,10 @@ def check_device(device: str) -> torch.device:
 
 
 def provenance() -> dict[str, Any]:
-    """Package version, git revision (``+dirty`` with uncommitted changes; None outside git)
-    and torch version, recorded with every job."""
-    from ebo_bench import __version__
+    """Package version, git revision (``+dirty`` with uncommitted changes; None outside git),
+    torch version, and the machine's CPU model, torch's CPU capability and the numerics in force
+    (``ebo_bench.numerics.platform()``), recorded with every job."""
+    from ebo_bench import __version__, numerics
 
     root = Path(__file__).resolve().parent.parent
     revision = None
@@ -373,7 +377,8 @@ def provenance() -> dict[str, Any]:
         revision = head + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
-    return {"package_version": __version__, "git_revision": revision, "torch_version": torch.__version__}
+    return {"package_version": __version__, "git_revision": revision, "torch_version": torch.__version__,
+            **numerics.platform()}
 
 
 def _seed_text(seeds: Sequence[int]) -> str:

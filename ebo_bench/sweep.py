@@ -216,17 +216,14 @@ def cell_state(store: Any, cell: Cell, threads: int = 1, device: str = "cpu") ->
 
 
 def hardware() -> dict[str, Any]:
-    """This machine, in words: CPU model, logical cores, OS, Python."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": model, "cores": os.cpu_count(), "os": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version()}
+    """This machine, in words: CPU model, torch's CPU capability and the numerics in force (what a
+    result's last bits depend on: ``ebo_bench.numerics``), logical cores, OS, Python."""
+    from ebo_bench import numerics
+
+    machine = numerics.platform()
+    return {"cpu": machine["cpu_model"], "cpu_capability": machine["cpu_capability"],
+            "numerics": machine["numerics"]["mode"], "cores": os.cpu_count(),
+            "os": f"{platform.system()} {platform.release()}", "python": platform.python_version()}
 
 
 SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
@@ -234,7 +231,7 @@ SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
     agent TEXT NOT NULL,        -- the sweep's agent name, e.g. ppo-c0.2
     launcher TEXT NOT NULL,     -- local | ray
     budget_scale REAL NOT NULL, -- the sweep's --budget-scale
-    hardware TEXT NOT NULL      -- JSON: cpu, cores, os, python of the machine that trained it
+    hardware TEXT NOT NULL      -- JSON: cpu, cpu_capability, numerics, cores, os, python of its machine
 )"""
 
 

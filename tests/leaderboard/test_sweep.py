@@ -3,9 +3,11 @@ reported per cell, concurrent workers on one database, the Ray launcher (when Ra
 
 from __future__ import annotations
 
+import json
 import sqlite3
 
 import pytest
+import torch
 
 from ebo_bench import cli
 from ebo_bench.results import ResultsStore
@@ -100,6 +102,7 @@ def test_skip_resume_failure_and_concurrent_workers(tmp_path, capsys):
                                       "ORDER BY agent").fetchall()
         assert [tuple(r)[:3] for r in recorded] == [("ppo-c0.2", "local", 0.015), ("ppo-c0.4", "local", 0.01)]
         assert all('"cores"' in r[3] for r in recorded)
+        assert {json.loads(r[3])["cpu_capability"] for r in recorded} == {torch.backends.cpu.get_cpu_capability()}
     with ResultsStore(tmp_path / "straight.db") as other:  # an uninterrupted run records the same curve
         straight = train("ppo", "CartPole-v1", list(SEEDS), other, overrides={"clip_eps": 0.2},
                          total_timesteps=3 * UPDATE, progress=False)

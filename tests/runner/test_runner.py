@@ -9,8 +9,9 @@ import sqlite3
 
 import numpy as np
 import pytest
+import torch
 
-from ebo_bench import cli
+from ebo_bench import cli, numerics
 from ebo_bench.presets import paper_preset
 from ebo_bench.results import CURVE_COLUMNS, ResultsStore, ResultsStoreError
 from ebo_bench.runner import ResumeError, train
@@ -66,12 +67,17 @@ def test_database_round_trip(tmp_path):
         job = store.job(result.job_id)
         assert job["status"] == "finished" and job["updates_done"] == 3 and job["num_updates"] == 3
         assert job["seeds"] == [0, 1] and job["settings"]["torch_threads"] == 1
+        assert (job["cpu_model"], job["cpu_capability"]) == (_cpuinfo_model(), torch.backends.cpu.get_cpu_capability())
         assert store.checkpoint(result.job_id) is None  # dropped when the job finished
         runs = store.runs(result.job_id)
         assert [r["seed"] for r in runs] == [0, 1]
         for run in runs:
             assert run["algo"] == "ecppo" and run["env"] == "CartPole-v1" and run["status"] == "finished"
             assert run["torch_threads"] == 1 and run["device"] == "cpu" and run["package_version"]
+            # What the curve's last bits depend on (ebo_bench.numerics): the OS's CPU name, torch's kernels.
+            assert run["cpu_model"] == _cpuinfo_model() and run["cpu_model"]
+            assert run["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+            assert run["numerics"]["mode"] == ("reproducible" if numerics.requested() else "native")
             assert run["ended_at"] >= run["started_at"]
             assert run["config"]["agent"]["ensemble_size"] == 5 and run["config"]["gymnax_compat"] == "0.0.x"
             assert run["config"]["agent"]["total_timesteps"] == 3 * STEPS
@@ -89,6 +95,34 @@ def test_database_round_trip(tmp_path):
     conn = sqlite3.connect(path)
     assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert conn.execute("SELECT COUNT(*) FROM curves").fetchone()[0] == 6
+    conn.close()
+
+
+def _cpuinfo_model() -> str:
+    import platform
+    from pathlib import Path
+
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        return next(line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines()
+                    if line.startswith("model name"))
+    return platform.processor() or platform.machine()
+
+
+def test_a_schema_3_database_gains_the_machine_columns(tmp_path):
+    path = tmp_path / "db"
+    ResultsStore(path).close()
+    conn = sqlite3.connect(path)  # back to version 3: the machine columns dropped
+    for table in ("jobs", "runs"):
+        for column in ("cpu_model", "cpu_capability", "numerics"):
+            conn.execute(f"ALTER TABLE {table} DROP COLUMN {column}")
+    conn.execute("PRAGMA user_version = 3")
+    conn.close()
+    with ResultsStore(path) as store:
+        result = small_train(store, updates=1)
+        assert store.job(result.job_id)["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    conn = sqlite3.connect(path)
+    assert conn.execute("PRAGMA user_version").fetchone()[0] == 4
     conn.close()
 
 
