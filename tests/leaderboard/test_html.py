@@ -3,6 +3,7 @@ tables render, sorting and filtering work, no figure is missing."""
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -14,7 +15,18 @@ from ebo_bench.leaderboard import generate
 from .test_regenerate import fixture_database
 
 BROWSER = next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
-pytestmark = pytest.mark.skipif(BROWSER is None, reason="no Chromium installed (Debian: apt-get install chromium)")
+# In CI (CI=true, as CI services and .ci/run set it) a missing browser fails these tests: a skip
+# there would let the page go untested while CI says it passed.
+IN_CI = os.environ.get("CI", "").strip().lower() == "true"
+pytestmark = pytest.mark.skipif(BROWSER is None and not IN_CI,
+                                reason="no Chromium installed (Debian: apt-get install chromium)")
+
+
+@pytest.fixture(autouse=True)
+def browser_in_ci() -> None:
+    if BROWSER is None:
+        pytest.fail("CI=true and no Chromium installed: the leaderboard page tests must run in CI "
+                    "(Debian: apt-get install chromium; .ci/run installs it)")
 
 
 def rendered(page, query: str = "") -> str:
