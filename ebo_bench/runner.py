@@ -319,7 +319,9 @@ class _StopRequest:
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.requested = True
-        signal.signal(signal.SIGINT, self._previous)
+        # Not back to the previous handler: inherited as ignored (a `nohup ... &` job, a sweep's
+        # worker) the second Ctrl-C would do nothing.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         print("\nstopping after this update (Ctrl-C again to stop now)", flush=True)
 
     def _terminate(self, signum: int, frame: Any) -> None:

@@ -21,6 +21,7 @@ travels with its checkpoint and resumes on the node).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -537,10 +538,11 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
               file=out, flush=True)
     if pending:
         resume = {i: states[i] == "partial" for i in pending}
-        if launcher == "local":
-            outcomes += _run_local(cells, pending, resume, str(db), workers, threads, device, progress)
-        else:
-            outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
+        with ctrl_c_raises():
+            if launcher == "local":
+                outcomes += _run_local(cells, pending, resume, str(db), workers, threads, device, progress)
+            else:
+                outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
     outcomes.sort(key=lambda o: o.index)
     failed = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "failed"]
     diverged = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "diverged"]
@@ -556,6 +558,25 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
         for label, why in diverged:
             print(f"sweep: DIVERGED {label} (recorded, never ranked): {why}", file=out, flush=True)
     return report
+
+
+@contextlib.contextmanager
+def ctrl_c_raises() -> Any:
+    """Ctrl-C (SIGINT) raises ``KeyboardInterrupt`` here, whatever this process inherited: a shell
+    starts a background job (``nohup ebo-bench sweep ... &``) with SIGINT ignored, and Python then
+    keeps it ignored, so the sweep could not be stopped cleanly (``train`` installs its own handler
+    likewise). Only the main thread can set handlers; elsewhere nothing changes."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_local(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, bool], db: str, workers: int,

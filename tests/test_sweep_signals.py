@@ -3,6 +3,7 @@ checkpoints the running cell and starts no other (issue 14, items 2 and 3)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sqlite3
@@ -62,11 +63,14 @@ def jobs(db: Path) -> list[tuple]:
         conn.close()
 
 
-def start_sweep(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+def start_sweep(tmp_path: Path, sigint=signal.SIG_DFL) -> tuple[subprocess.Popen, Path]:
+    """The sweep in a child whose SIGINT starts as ``sigint`` (SIG_DFL: a terminal's job, whatever
+    this test process inherited; SIG_IGN: what bash gives a ``nohup ... &`` job)."""
     db = tmp_path / "sweep.db"
     log = open(tmp_path / "sweep.log", "w")
     process = subprocess.Popen([sys.executable, "-m", "ebo_bench", *SWEEP, "--db", str(db)], cwd=ROOT,
-                               stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                               stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, sigint))
     deadline = time.monotonic() + 90
     while time.monotonic() < deadline:  # until the first cell has recorded an update
         if any(status == "running" and done >= 1 for _, status, done in jobs(db)):
@@ -74,8 +78,27 @@ def start_sweep(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
         if process.poll() is not None:
             break
         time.sleep(0.2)
-    process.kill()
+    kill_all(process)
     raise AssertionError(f"the sweep never started training: {(tmp_path / 'sweep.log').read_text()[-2000:]}")
+
+
+@contextlib.contextmanager
+def killed_afterwards(process: subprocess.Popen):
+    """Whatever the test's outcome, the sweep and every worker it started are gone after it: a
+    failed test must not leave trainers running for minutes."""
+    try:
+        yield descendants(process.pid)
+    finally:
+        kill_all(process)
+
+
+def kill_all(process: subprocess.Popen) -> None:
+    for pid in [*descendants(process.pid), process.pid]:
+        if alive(pid):
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        process.wait(timeout=30)
 
 
 def wait_until(condition, seconds: float) -> bool:
@@ -90,35 +113,31 @@ def wait_until(condition, seconds: float) -> bool:
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
 def test_killing_the_sweep_leaves_no_worker(tmp_path, signum):
     process, db = start_sweep(tmp_path)
-    workers = descendants(process.pid)
-    assert workers, "the sweep has worker processes"
-    process.send_signal(signum)
-    process.wait(timeout=30)
-    try:
+    with killed_afterwards(process) as workers:
+        assert workers, "the sweep has worker processes"
+        process.send_signal(signum)
+        process.wait(timeout=30)
         assert wait_until(lambda: not any(alive(p) for p in workers), 30), \
             f"workers outlived the sweep: {[Path(f'/proc/{p}/cmdline').read_bytes() for p in workers if alive(p)]}"
-    finally:
-        for pid in workers:  # never leave a stray trainer behind, even when the test fails
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
     (cell,) = jobs(db)
     assert cell[0] == "CartPole-v1" and cell[1] == "interrupted"  # stopped cleanly, resumable
 
 
-def test_ctrl_c_checkpoints_the_running_cell_and_starts_no_other(tmp_path):
-    process, db = start_sweep(tmp_path)
-    workers = descendants(process.pid)
-    process.send_signal(signal.SIGINT)  # to the sweep alone, as `kill -INT` does
-    assert process.wait(timeout=60) == 130
-    log = (tmp_path / "sweep.log").read_text()
-    assert "no new cell starts" in log and "Traceback" not in log
+@pytest.mark.parametrize("inherited", [signal.SIG_DFL, signal.SIG_IGN], ids=["terminal", "nohup-background"])
+def test_ctrl_c_checkpoints_the_running_cell_and_starts_no_other(tmp_path, inherited):
+    process, db = start_sweep(tmp_path, inherited)
+    with killed_afterwards(process) as workers:
+        process.send_signal(signal.SIGINT)  # to the sweep alone, as `kill -INT` does
+        assert process.wait(timeout=60) == 130
+        log = (tmp_path / "sweep.log").read_text()
+        assert "no new cell starts" in log and "Traceback" not in log
+        assert wait_until(lambda: not any(alive(p) for p in workers), 30)
     (cell,) = jobs(db)  # Acrobot never started
     env, status, updates_done = cell
     assert env == "CartPole-v1" and status == "interrupted" and 1 <= updates_done < 10
     conn = sqlite3.connect(db)
     assert conn.execute("SELECT updates_done FROM checkpoints").fetchall() == [(updates_done,)]
     conn.close()
-    assert wait_until(lambda: not any(alive(p) for p in workers), 30)
 
 
 def test_a_diverged_cell_is_reported_and_not_trained_again(tmp_path):

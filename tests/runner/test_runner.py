@@ -285,3 +285,33 @@ def test_a_run_is_named_by_every_setting_it_changed(tmp_path):
     assert names == ["ppo-c0.4+num_envs=8+num_minibatches=2+num_steps=16",
                      "ppo-c0.2+ent_coef=0.02+num_envs=8+num_minibatches=2+num_steps=16",
                      "bootdqn+eval_episodes=0+iteration_steps=128+learning_starts=16"]  # gamma 0.99 is the default
+
+
+def test_ctrl_c_twice_stops_even_when_sigint_was_inherited_ignored():
+    """A `nohup ebo-bench train ... &` job starts with SIGINT ignored: the first Ctrl-C still asks
+    for a stop after the update, and the second still stops at once (it used to be ignored)."""
+    from ebo_bench.runner import _StopRequest
+
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        stop = _StopRequest()
+        with stop.installed():
+            os.kill(os.getpid(), signal.SIGINT)
+            assert wait_for(lambda: stop.requested)
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), signal.SIGINT)
+                wait_for(lambda: False)  # the handler raises within this wait
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # the inherited disposition is back
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+def wait_for(condition, polls: int = 1000) -> bool:
+    """Poll ``condition`` while Python runs pending signal handlers (between bytecodes)."""
+    import time
+
+    for _ in range(polls):
+        if condition():
+            return True
+        time.sleep(0.001)
+    return condition()
