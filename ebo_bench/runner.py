@@ -138,6 +138,7 @@ def train(
     def make_env(num_envs: int) -> TaskVectorEnv:
         return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
 
+    check_memory(algo, preset.env, len(seeds), overrides, make_env(1))  # before the agent allocates
     agent = make_agent(algo, make_env, seeds, overrides, device)
     steps = agent.steps_per_update
     if total_timesteps is not None and total_timesteps != preset.total_timesteps and total_timesteps % steps:
@@ -168,19 +169,45 @@ def train(
 
 
 def check_settings(algo: str, env: str, overrides: dict[str, Any], env_kwargs: dict[str, Any],
-                   gymnax_compat: str | None = None, total_timesteps: int | None = None) -> None:
+                   gymnax_compat: str | None = None, total_timesteps: int | None = None,
+                   num_seeds: int = 1) -> None:
     """Build ``algo`` on one seed of ``env`` with these settings and discard it: a bad setting or
-    task parameter is its ``ValueError`` here, before any database is touched."""
+    task parameter is its ``ValueError`` here, before any database is touched, and so is a
+    configuration whose ``num_seeds`` seeds cannot fit in this machine's memory
+    (``ebo_bench.memory``), checked before the one seed is built."""
     from envs.core import TaskVectorEnv
     from envs.registry import task_path
 
     preset = paper_preset(env)
     kwargs = {**preset.env_kwargs, **env_kwargs}
     compat = gymnax_compat or preset.gymnax_compat
-    TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
+    one = TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
     overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
+    check_memory(algo, preset.env, num_seeds, overrides, one)
     make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat, **kwargs),
                [0], overrides, "cpu")
+
+
+def check_memory(algo: str, task_id: str, num_seeds: int, overrides: dict[str, Any], env: Any) -> None:
+    """Refuse (``ebo_bench.memory.MemoryLimitError``) a job whose configuration, resolved from the
+    agent's defaults on the task and ``overrides`` without building anything, needs more memory
+    than this machine has. A setting the configuration rejects is left for the agent to report in
+    its own words, and an agent without a registered default configuration is not estimated."""
+    from ebo_bench import memory
+    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+
+    if algo not in DEFAULT_CONFIGS:
+        return
+    try:
+        config = default_config(algo, task_id)
+        config = config.replace(**overrides) if hasattr(config, "replace") else dataclasses.replace(config, **overrides)
+    except (ValueError, TypeError):
+        return
+    space = env.single_observation_space
+    memory.check_fits(config, num_seeds, tuple(space.shape or ()), int(env.single_action_space.n),
+                      bool(getattr(env.task, "binary_observation", False)),
+                      np.dtype(space.dtype).itemsize if space.dtype is not None else 4,
+                      what=f"{algo} on {task_id} with {num_seeds} seed(s)")
 
 
 def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[int], config_hash: str,

@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
             overrides["bootstrap_truncation"] = True
         task_path(args.env)  # an unknown task is refused before the database is created
         # Bad agent settings and task parameters too: the agent is built once without a database.
-        check_settings(args.algo, args.env, overrides, env_kwargs, args.gymnax, args.total_steps)
+        check_settings(args.algo, args.env, overrides, env_kwargs, args.gymnax, args.total_steps, len(args.seeds))
         with ResultsStore(args.db) as store:
             result = train(
                 args.algo, args.env, args.seeds, store, overrides=overrides, total_timesteps=args.total_steps,
