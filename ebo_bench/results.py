@@ -148,6 +148,10 @@ class ResultsStoreError(Exception):
     """The database cannot be used: not SQLite, another program's, newer schema, corrupt."""
 
 
+class CheckpointRefused(ResultsStoreError):
+    """A job's stored checkpoint is not checkpoint bytes, or too large to read: nothing was read."""
+
+
 class ResultsStore:
     """An ebo-bench results database at ``path`` (created, with its folder, if missing)."""
 
@@ -419,11 +423,28 @@ class ResultsStore:
         return out
 
     def checkpoint(self, job_id: int) -> tuple[int, bytes] | None:
-        """``(updates_done, state)`` of the job's latest checkpoint, or None."""
+        """``(updates_done, state)`` of the job's latest checkpoint, or None. A ``state`` that is
+        not a BLOB (a shared database edited by hand: text, an integer that ``bytes()`` would turn
+        into that many zero bytes), or larger than this machine could unpack, is a
+        ``CheckpointRefused`` naming the job, raised before the state is read."""
         with self._sql("read"):
-            row = self.conn.execute("SELECT updates_done, state FROM checkpoints WHERE job_id = ?",
-                                    (job_id,)).fetchone()
-        return None if row is None else (int(row[0]), bytes(row[1]))
+            row = self.conn.execute("SELECT updates_done, typeof(state), length(state) FROM checkpoints "
+                                    "WHERE job_id = ?", (job_id,)).fetchone()
+        if row is None:
+            return None
+        updates_done, kind, size = row
+        if kind != "blob":
+            raise CheckpointRefused(f"job {job_id}'s checkpoint in {self.path} is not a checkpoint: its state is "
+                                    f"SQLite {kind}, not a blob of checkpoint bytes")
+        from ebo_bench.memory import machine_memory, size_text
+
+        total, _ = machine_memory()
+        if total is not None and 2 * size > total:  # the blob and the tensors unpacked from it
+            raise CheckpointRefused(f"job {job_id}'s checkpoint in {self.path} is {size_text(size)}, more than this "
+                                    f"machine ({size_text(total)} of memory) can unpack")
+        with self._sql("read"):
+            (state,) = self.conn.execute("SELECT state FROM checkpoints WHERE job_id = ?", (job_id,)).fetchone()
+        return int(updates_done), bytes(state)
 
 
 def _migrate(conn: sqlite3.Connection, version: int) -> None:

@@ -236,7 +236,14 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
             f"{recorded['torch_threads']} torch thread(s); resume it with --device {recorded['device']} "
             f"--threads {recorded['torch_threads']} (results depend on both), not {wanted}"
         )
-    saved = store.checkpoint(job["job_id"])
+    from ebo_bench.results import CheckpointRefused
+
+    try:
+        saved = store.checkpoint(job["job_id"])
+    except CheckpointRefused as error:
+        raise ResumeError(
+            f"job {job['job_id']} of {algo} on {env}: {error}. Nothing was run. Start the job over by running the "
+            "same command without --resume (a new job; the unreadable one stays as it is).") from None
     updates_done = 0
     if saved is not None:
         updates_done, blob = saved

@@ -121,3 +121,36 @@ def test_resume_from_a_damaged_checkpoint_names_the_job_and_runs_nothing(damage,
     assert ("truncated or corrupt" if damage == "truncated" else "not an ebo-bench checkpoint") in err
     with ResultsStore(db) as store:
         assert store.jobs()[0]["status"] == "failed" and store.jobs()[0]["updates_done"] == 2
+
+
+@pytest.mark.parametrize("state", ["'hello'", "1000000000000", "NULL-free zeroblob"],
+                         ids=["text", "integer", "oversized-blob"])
+def test_resume_from_a_checkpoint_that_is_not_checkpoint_bytes_names_the_job_before_reading_it(
+        state, tmp_path, capsys, monkeypatch):
+    """A shared database edited by hand (`update checkpoints set state=...`): a text or an integer
+    state (bytes(10**12) would allocate a terabyte), or a blob larger than this machine can unpack
+    (here: a machine of 1 MiB), is refused with the job named, and nothing is allocated for it."""
+    import sqlite3
+
+    from ebo_bench import memory
+
+    db = tmp_path / "db"
+    with ResultsStore(db) as store:
+        with pytest.raises(RuntimeError):
+            def crash(update, metrics):
+                raise RuntimeError("crash")
+            train("ppo", "CartPole-v1", [0], store, total_timesteps=16384, checkpoint_every=1, progress=False,
+                  on_update=lambda u, m: crash(u, m) if u == 1 else None)
+        job_id = store.jobs()[0]["job_id"]
+    conn = sqlite3.connect(db)
+    with conn:
+        value = "zeroblob(600000)" if state.startswith("NULL-free") else state
+        conn.execute(f"UPDATE checkpoints SET state = {value}")
+    conn.close()
+    if state.startswith("NULL-free"):
+        monkeypatch.setattr(memory, "machine_memory", lambda: (2**20, 2**20))
+    code, err = run_cli(["train", "--seeds", "1", "--total-steps", "16384", "--checkpoint-every", "1",
+                         "--no-progress", "--db", str(db), "--resume"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert f"job {job_id} of ppo on CartPole-v1" in err and "Start the job over" in err
+    assert ("more than this machine" if state.startswith("NULL-free") else "is not a checkpoint") in err
