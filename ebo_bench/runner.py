@@ -131,7 +131,8 @@ def train(
     preset = paper_preset(env)
     env_kwargs = {**preset.env_kwargs, **(env_kwargs or {})}
     gymnax_compat = gymnax_compat or preset.gymnax_compat
-    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **(overrides or {})}
+    total_timesteps, overrides = one_budget(total_timesteps, overrides)
+    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
     torch.set_num_threads(threads)
     keep_freed_memory_for_reuse()
 
@@ -140,12 +141,7 @@ def train(
 
     check_memory(algo, preset.env, len(seeds), overrides, make_env(1))  # before the agent allocates
     agent = make_agent(algo, make_env, seeds, overrides, device)
-    steps = agent.steps_per_update
-    if total_timesteps is not None and total_timesteps != preset.total_timesteps and total_timesteps % steps:
-        # Flooring it silently would record a budget the curve does not have.
-        whole = max(total_timesteps // steps, 1) * steps
-        raise ValueError(f"total steps {total_timesteps:,} is not a whole number of updates of {steps:,} env steps "
-                         f"per seed; give {whole:,} or {whole + steps:,}")
+    check_whole_updates(total_timesteps, preset.total_timesteps, agent.steps_per_update)
     config = {
         "algo": algo,
         "env": preset.env,
@@ -182,10 +178,42 @@ def check_settings(algo: str, env: str, overrides: dict[str, Any], env_kwargs: d
     kwargs = {**preset.env_kwargs, **env_kwargs}
     compat = gymnax_compat or preset.gymnax_compat
     one = TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
+    total_timesteps, overrides = one_budget(total_timesteps, overrides)
     overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
     check_memory(algo, preset.env, num_seeds, overrides, one)
-    make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat, **kwargs),
-               [0], overrides, "cpu")
+    agent = make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat,
+                                                     **kwargs), [0], overrides, "cpu")
+    check_whole_updates(total_timesteps, preset.total_timesteps, agent.steps_per_update)
+
+
+def one_budget(total_timesteps: int | None, overrides: dict[str, Any] | None) -> tuple[int | None, dict[str, Any]]:
+    """The job's budget (env steps per seed) from ``total_timesteps`` (``--total-steps``) or the
+    agent setting of the same name (``--set total_timesteps=...``), which is the same setting:
+    given both with different values is a ``ValueError``; either one is then checked once
+    (``check_whole_updates``) and recorded as the budget."""
+    overrides = dict(overrides or {})
+    if "total_timesteps" not in overrides:
+        return total_timesteps, overrides
+    value = overrides.pop("total_timesteps")
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"--set total_timesteps={value!r}: the budget is a positive whole number of env steps per "
+                         "seed (or use --total-steps)")
+    if total_timesteps is not None and total_timesteps != value:
+        raise ValueError(f"two budgets: --total-steps {total_timesteps:,} and --set total_timesteps={value:,}; "
+                         "they are one setting, give one (--total-steps)")
+    return value, overrides
+
+
+def check_whole_updates(total_timesteps: int | None, paper_budget: int, steps: int) -> None:
+    """A budget given by hand is a whole number of updates of ``steps`` env steps per seed: flooring
+    it silently would record a budget the curve does not have (the paper's own budgets, floored
+    from ``1e7 * k / 1220``, are the one exception)."""
+    if total_timesteps is not None and total_timesteps != paper_budget and total_timesteps % steps:
+        whole = max(total_timesteps // steps, 1) * steps
+        raise ValueError(f"total steps {total_timesteps:,} is not a whole number of updates of {steps:,} env steps "
+                         f"per seed; give {whole:,} or {whole + steps:,}")
 
 
 def check_memory(algo: str, task_id: str, num_seeds: int, overrides: dict[str, Any], env: Any) -> None:

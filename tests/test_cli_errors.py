@@ -29,6 +29,11 @@ CASES = {
     "total steps 15000": ([*TRAIN[:3], "--total-steps", "15000", "--no-progress", "--db", "{db}"],
                           "total steps 15,000 is not a whole number of updates of 8,192 env steps per seed; "
                           "give 8,192 or 16,384"),
+    # --set total_timesteps is the budget --total-steps sets: checked the same way, and not twice.
+    "set total_timesteps 12345": ([*TRAIN[:3], "--set", "total_timesteps=12345", "--no-progress", "--db", "{db}"],
+                                  "total steps 12,345 is not a whole number of updates of 8,192 env steps per seed"),
+    "two budgets": ([*TRAIN, "--set", "total_timesteps=16384", "--db", "{db}"],
+                    "two budgets: --total-steps 8,192 and --set total_timesteps=16,384"),
     "clip 1e308": (["train", "--clip-eps", "1e308", "--db", "{db}"], "'1e308' is not a clip range in (0, 1]"),
     "clip inf": (["train", "--clip-eps", "inf", "--db", "{db}"], "'inf' is not a clip range in (0, 1]"),
     "clip nan": (["train", "--clip-eps", "nan", "--db", "{db}"], "'nan' is not a clip range in (0, 1]"),
