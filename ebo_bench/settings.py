@@ -9,14 +9,20 @@ import json
 import math
 from typing import Any
 
+# An example of each flag's settings: --set takes an agent's (every agent has a learning rate),
+# --env-set a task's.
+EXAMPLES = {"--set": "learning_rate=0.001", "--env-set": "size=20"}
+
 
 def parse_assignment(text: str, flag: str = "--set") -> tuple[str, Any]:
     """``"key=value"`` -> ``(key, value)``; the value is read as JSON where it parses (``20``,
     ``0.5``, ``true``, ``"x"``), else kept as the string."""
     key, sep, raw = text.partition("=")
     key = key.strip()
+    if not sep and key.isidentifier():  # the key alone: say so with that key, not another flag's example
+        raise ValueError(f"{flag} {text!r} has no value: give {flag} {key}=VALUE")
     if not sep or not key.isidentifier():
-        raise ValueError(f"{flag} {text!r}: give key=value, e.g. {flag} size=20")
+        raise ValueError(f"{flag} {text!r}: give key=value, e.g. {flag} {EXAMPLES.get(flag, 'key=value')}")
     raw = raw.strip()
     try:
         value = json.loads(raw)

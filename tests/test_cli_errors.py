@@ -34,6 +34,10 @@ CASES = {
                                   "total steps 12,345 is not a whole number of updates of 8,192 env steps per seed"),
     "two budgets": ([*TRAIN, "--set", "total_timesteps=16384", "--db", "{db}"],
                     "two budgets: --total-steps 8,192 and --set total_timesteps=16,384"),
+    # An agent setting without its value: the hint names that setting, not a task parameter (size=20).
+    "set a key alone": ([*TRAIN, "--set", "batch_size", "--db", "{db}"],
+                        "--set 'batch_size' has no value: give --set batch_size=VALUE"),
+    "set no key": ([*TRAIN, "--set", "=3", "--db", "{db}"], "give key=value, e.g. --set learning_rate=0.001"),
     "clip 1e308": (["train", "--clip-eps", "1e308", "--db", "{db}"], "'1e308' is not a clip range in (0, 1]"),
     "clip inf": (["train", "--clip-eps", "inf", "--db", "{db}"], "'inf' is not a clip range in (0, 1]"),
     "clip nan": (["train", "--clip-eps", "nan", "--db", "{db}"], "'nan' is not a clip range in (0, 1]"),
