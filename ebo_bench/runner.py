@@ -128,25 +128,25 @@ def train(
     if isinstance(checkpoint_every, bool) or not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be a positive integer, got {checkpoint_every!r}")
     device = check_device(device)
+    from ebo_bench import numerics
+
+    numerics.check()  # a run recorded as reproducible must be
     preset = paper_preset(env)
     env_kwargs = {**preset.env_kwargs, **(env_kwargs or {})}
     gymnax_compat = gymnax_compat or preset.gymnax_compat
-    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **(overrides or {})}
+    total_timesteps, overrides = one_budget(total_timesteps, overrides)
+    overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
     torch.set_num_threads(threads)
     keep_freed_memory_for_reuse()
 
     def make_env(num_envs: int) -> TaskVectorEnv:
         return TaskVectorEnv(task_path(preset.env), num_envs=num_envs, gymnax_compat=gymnax_compat, **env_kwargs)
 
+    check_memory(algo, preset.env, len(seeds), overrides, make_env(1))  # before the agent allocates
     agent = make_agent(algo, make_env, seeds, overrides, device)
     if record_episodes:
         agent.episodes.log_returns = True
-    steps = agent.steps_per_update
-    if total_timesteps is not None and total_timesteps != preset.total_timesteps and total_timesteps % steps:
-        # Flooring it silently would record a budget the curve does not have.
-        whole = max(total_timesteps // steps, 1) * steps
-        raise ValueError(f"total steps {total_timesteps:,} is not a whole number of updates of {steps:,} env steps "
-                         f"per seed; give {whole:,} or {whole + steps:,}")
+    check_whole_updates(total_timesteps, preset.total_timesteps, agent.steps_per_update)
     config = {
         "algo": algo,
         "env": preset.env,
@@ -170,19 +170,77 @@ def train(
 
 
 def check_settings(algo: str, env: str, overrides: dict[str, Any], env_kwargs: dict[str, Any],
-                   gymnax_compat: str | None = None, total_timesteps: int | None = None) -> None:
+                   gymnax_compat: str | None = None, total_timesteps: int | None = None,
+                   num_seeds: int = 1) -> None:
     """Build ``algo`` on one seed of ``env`` with these settings and discard it: a bad setting or
-    task parameter is its ``ValueError`` here, before any database is touched."""
+    task parameter is its ``ValueError`` here, before any database is touched, and so is a
+    configuration whose ``num_seeds`` seeds cannot fit in this machine's memory
+    (``ebo_bench.memory``), checked before the one seed is built."""
     from envs.core import TaskVectorEnv
     from envs.registry import task_path
 
     preset = paper_preset(env)
     kwargs = {**preset.env_kwargs, **env_kwargs}
     compat = gymnax_compat or preset.gymnax_compat
-    TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
+    one = TaskVectorEnv(task_path(preset.env), num_envs=1, gymnax_compat=compat, **kwargs)
+    total_timesteps, overrides = one_budget(total_timesteps, overrides)
     overrides = {"total_timesteps": total_timesteps or preset.total_timesteps, **overrides}
-    make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat, **kwargs),
-               [0], overrides, "cpu")
+    check_memory(algo, preset.env, num_seeds, overrides, one)
+    agent = make_agent(algo, lambda n: TaskVectorEnv(task_path(preset.env), num_envs=n, gymnax_compat=compat,
+                                                     **kwargs), [0], overrides, "cpu")
+    check_whole_updates(total_timesteps, preset.total_timesteps, agent.steps_per_update)
+
+
+def one_budget(total_timesteps: int | None, overrides: dict[str, Any] | None) -> tuple[int | None, dict[str, Any]]:
+    """The job's budget (env steps per seed) from ``total_timesteps`` (``--total-steps``) or the
+    agent setting of the same name (``--set total_timesteps=...``), which is the same setting:
+    given both with different values is a ``ValueError``; either one is then checked once
+    (``check_whole_updates``) and recorded as the budget."""
+    overrides = dict(overrides or {})
+    if "total_timesteps" not in overrides:
+        return total_timesteps, overrides
+    value = overrides.pop("total_timesteps")
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"--set total_timesteps={value!r}: the budget is a positive whole number of env steps per "
+                         "seed (or use --total-steps)")
+    if total_timesteps is not None and total_timesteps != value:
+        raise ValueError(f"two budgets: --total-steps {total_timesteps:,} and --set total_timesteps={value:,}; "
+                         "they are one setting, give one (--total-steps)")
+    return value, overrides
+
+
+def check_whole_updates(total_timesteps: int | None, paper_budget: int, steps: int) -> None:
+    """A budget given by hand is a whole number of updates of ``steps`` env steps per seed: flooring
+    it silently would record a budget the curve does not have (the paper's own budgets, floored
+    from ``1e7 * k / 1220``, are the one exception)."""
+    if total_timesteps is not None and total_timesteps != paper_budget and total_timesteps % steps:
+        whole = max(total_timesteps // steps, 1) * steps
+        raise ValueError(f"total steps {total_timesteps:,} is not a whole number of updates of {steps:,} env steps "
+                         f"per seed; give {whole:,} or {whole + steps:,}")
+
+
+def check_memory(algo: str, task_id: str, num_seeds: int, overrides: dict[str, Any], env: Any) -> None:
+    """Refuse (``ebo_bench.memory.MemoryLimitError``) a job whose configuration, resolved from the
+    agent's defaults on the task and ``overrides`` without building anything, needs more memory
+    than this machine has. A setting the configuration rejects is left for the agent to report in
+    its own words, and an agent without a registered default configuration is not estimated."""
+    from ebo_bench import memory
+    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+
+    if algo not in DEFAULT_CONFIGS:
+        return
+    try:
+        config = default_config(algo, task_id)
+        config = config.replace(**overrides) if hasattr(config, "replace") else dataclasses.replace(config, **overrides)
+    except (ValueError, TypeError):
+        return
+    space = env.single_observation_space
+    memory.check_fits(config, num_seeds, tuple(space.shape or ()), int(env.single_action_space.n),
+                      bool(getattr(env.task, "binary_observation", False)),
+                      np.dtype(space.dtype).itemsize if space.dtype is not None else 4,
+                      what=f"{algo} on {task_id} with {num_seeds} seed(s)")
 
 
 def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[int], config_hash: str,
@@ -211,7 +269,14 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
             f"{recorded['torch_threads']} torch thread(s); resume it with --device {recorded['device']} "
             f"--threads {recorded['torch_threads']} (results depend on both), not {wanted}"
         )
-    saved = store.checkpoint(job["job_id"])
+    from ebo_bench.results import CheckpointRefused
+
+    try:
+        saved = store.checkpoint(job["job_id"])
+    except CheckpointRefused as error:
+        raise ResumeError(
+            f"job {job['job_id']} of {algo} on {env}: {error}. Nothing was run. Start the job over by running the "
+            "same command without --resume (a new job; the unreadable one stays as it is).") from None
     updates_done = 0
     if saved is not None:
         updates_done, blob = saved
@@ -321,7 +386,9 @@ class _StopRequest:
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.requested = True
-        signal.signal(signal.SIGINT, self._previous)
+        # Not back to the previous handler: inherited as ignored (a `nohup ... &` job, a sweep's
+        # worker) the second Ctrl-C would do nothing.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         print("\nstopping after this update (Ctrl-C again to stop now)", flush=True)
 
     def _terminate(self, signum: int, frame: Any) -> None:
@@ -364,9 +431,10 @@ def check_device(device: str) -> torch.device:
 
 
 def provenance() -> dict[str, Any]:
-    """Package version, git revision (``+dirty`` with uncommitted changes; None outside git)
-    and torch version, recorded with every job."""
-    from ebo_bench import __version__
+    """Package version, git revision (``+dirty`` with uncommitted changes; None outside git),
+    torch version, and the machine's CPU model, torch's CPU capability and the numerics in force
+    (``ebo_bench.numerics.platform()``), recorded with every job."""
+    from ebo_bench import __version__, numerics
 
     root = Path(__file__).resolve().parent.parent
     revision = None
@@ -378,7 +446,8 @@ def provenance() -> dict[str, Any]:
         revision = head + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
-    return {"package_version": __version__, "git_revision": revision, "torch_version": torch.__version__}
+    return {"package_version": __version__, "git_revision": revision, "torch_version": torch.__version__,
+            **numerics.platform()}
 
 
 def _seed_text(seeds: Sequence[int]) -> str:

@@ -21,6 +21,7 @@ travels with its checkpoint and resumes on the node).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -219,17 +220,14 @@ def cell_state(store: Any, cell: Cell, threads: int = 1, device: str = "cpu") ->
 
 
 def hardware() -> dict[str, Any]:
-    """This machine, in words: CPU model, logical cores, OS, Python."""
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": model, "cores": os.cpu_count(), "os": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version()}
+    """This machine, in words: CPU model, torch's CPU capability and the numerics in force (what a
+    result's last bits depend on: ``ebo_bench.numerics``), logical cores, OS, Python."""
+    from ebo_bench import numerics
+
+    machine = numerics.platform()
+    return {"cpu": machine["cpu_model"], "cpu_capability": machine["cpu_capability"],
+            "numerics": machine["numerics"]["mode"], "cores": os.cpu_count(),
+            "os": f"{platform.system()} {platform.release()}", "python": platform.python_version()}
 
 
 SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
@@ -237,7 +235,7 @@ SWEEP_TABLE = """CREATE TABLE IF NOT EXISTS sweep_cells (
     agent TEXT NOT NULL,        -- the sweep's agent name, e.g. ppo-c0.2
     launcher TEXT NOT NULL,     -- local | ray
     budget_scale REAL NOT NULL, -- the sweep's --budget-scale
-    hardware TEXT NOT NULL      -- JSON: cpu, cores, os, python of the machine that trained it
+    hardware TEXT NOT NULL      -- JSON: cpu, cpu_capability, numerics, cores, os, python of its machine
 )"""
 
 
@@ -543,10 +541,11 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
               file=out, flush=True)
     if pending:
         resume = {i: states[i] == "partial" for i in pending}
-        if launcher == "local":
-            outcomes += _run_local(cells, pending, resume, str(db), workers, threads, device, progress)
-        else:
-            outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
+        with ctrl_c_raises():
+            if launcher == "local":
+                outcomes += _run_local(cells, pending, resume, str(db), workers, threads, device, progress)
+            else:
+                outcomes += _run_ray(cells, pending, resume, str(db), address, threads, device, progress)
     outcomes.sort(key=lambda o: o.index)
     failed = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "failed"]
     diverged = [(cells[o.index].label, o.error or "") for o in outcomes if o.status == "diverged"]
@@ -562,6 +561,25 @@ def run_sweep(cells: Sequence[Cell], db: str | Path, *, workers: int | None = No
         for label, why in diverged:
             print(f"sweep: DIVERGED {label} (recorded, never ranked): {why}", file=out, flush=True)
     return report
+
+
+@contextlib.contextmanager
+def ctrl_c_raises() -> Any:
+    """Ctrl-C (SIGINT) raises ``KeyboardInterrupt`` here, whatever this process inherited: a shell
+    starts a background job (``nohup ebo-bench sweep ... &``) with SIGINT ignored, and Python then
+    keeps it ignored, so the sweep could not be stopped cleanly (``train`` installs its own handler
+    likewise). Only the main thread can set handlers; elsewhere nothing changes."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_local(cells: Sequence[Cell], pending: Sequence[int], resume: dict[int, bool], db: str, workers: int,
