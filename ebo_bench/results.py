@@ -377,6 +377,21 @@ class ResultsStore:
         with self._sql("read"):
             return [_job_dict(r) for r in self.conn.execute(query + " ORDER BY job_id", args)]
 
+    def status_counts(self) -> dict[str, int]:
+        """How many jobs are in each status."""
+        with self._sql("read"):
+            return dict(self.conn.execute("SELECT status, COUNT(*) FROM jobs GROUP BY status ORDER BY status"))
+
+    def sweep_cells(self) -> dict[int, dict[str, Any]]:
+        """Per job trained by ``ebo-bench sweep``: its ``launcher``, ``hardware`` (JSON text) and
+        ``budget_scale`` (table ``sweep_cells``, which ``ebo_bench.sweep`` writes); ``{}`` for a
+        database that no sweep wrote to."""
+        try:
+            rows = self.conn.execute("SELECT job_id, launcher, hardware, budget_scale FROM sweep_cells").fetchall()
+        except sqlite3.OperationalError:  # no such table
+            return {}
+        return {int(r[0]): {"launcher": r[1], "hardware": r[2], "budget_scale": r[3]} for r in rows}
+
     def run_ids(self, job_id: int) -> list[int]:
         """The job's run ids, in the order of its seeds."""
         job = self.job(job_id)

@@ -102,7 +102,7 @@ def test_missing_and_empty_database(tmp_path, capsys):
 def test_export_regenerates_elsewhere_from_its_own_random_returns(tmp_path, monkeypatch):
     """A fresh clone regenerates the committed leaderboard into any folder without measuring a
     random policy again (MNISTBandit's would need the MNIST files)."""
-    import ebo_bench.leaderboard as lb
+    import ebo_bench.leaderboard.bounds as lb
 
     db = tmp_path / "fixture.db"
     fixture_database(db)

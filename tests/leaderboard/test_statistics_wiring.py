@@ -8,13 +8,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from ebo_bench import leaderboard as lb
+from ebo_bench.leaderboard import bounds as lb_bounds
+from ebo_bench.leaderboard import loading as lb_loading
+from ebo_bench.leaderboard import scores as lb
 
 
 def curves_frame(values: dict[tuple[str, str, int], list[float]]) -> pd.DataFrame:
     rows = [(agent, env, seed, u + 1, (u + 1) * 8192, v)
             for (agent, env, seed), curve in values.items() for u, v in enumerate(curve)]
-    return pd.DataFrame(rows, columns=list(lb.CURVE_FIELDS))
+    return pd.DataFrame(rows, columns=list(lb_loading.CURVE_FIELDS))
 
 
 def test_final_and_mean_over_training_per_seed():
@@ -107,7 +109,7 @@ def test_random_policy_curve_matches_mountain_car_by_hand():
     every episode lasts the 200-step limit and returns -200. An env's metric is 0 on steps 0-198
     and -200 from step 199 on (the step that ends the first episode): update 1 (steps 0-127) 0,
     update 2 (128-255) -200 x 57/128 = -89.0625, update 3 -200; the mean over 3 updates -96.354..."""
-    mean, error = lb.random_policy_curve("MountainCar-v0", 3, num_envs=4)
+    mean, error = lb_bounds.random_policy_curve("MountainCar-v0", 3, num_envs=4)
     assert mean == pytest.approx((0.0 - 200.0 * 57 / 128 - 200.0) / 3) and error == pytest.approx(0.0)
 
 
@@ -191,8 +193,8 @@ def test_appendix_regret_interval_reselects_the_best_baseline_per_sample():
 
 
 def test_wall_time_adds_resumed_segments():
-    assert lb._wall_time([1.0, 2.0, 3.0]) == 3.0
-    assert lb._wall_time([1.0, 2.0, 0.5, 1.5]) == 3.5  # interrupted at 2 s, resumed for 1.5 s
+    assert lb_loading.wall_time([1.0, 2.0, 3.0]) == 3.0
+    assert lb_loading.wall_time([1.0, 2.0, 0.5, 1.5]) == 3.5  # interrupted at 2 s, resumed for 1.5 s
 
 
 def test_best_agent_bound_is_a_final_score_and_must_stand_clear_of_random():

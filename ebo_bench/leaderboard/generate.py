@@ -1,0 +1,69 @@
+"""Orchestration: load, measure or reuse the bounds, compute, write the folder."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Any
+
+from ebo_bench.leaderboard import markdown, scores
+from ebo_bench.leaderboard.bounds import random_curves, random_returns
+from ebo_bench.leaderboard.diverged import diverged_jobs, load_diverged
+from ebo_bench.leaderboard.errors import LeaderboardError
+from ebo_bench.leaderboard.figures import draw_figures
+from ebo_bench.leaderboard.loading import load_database, load_export
+
+
+def _csv(frame: Any) -> str:
+    buffer = io.StringIO()
+    frame.to_csv(buffer, index=False, lineterminator="\n")
+    return buffer.getvalue()
+
+
+def generate(db: str | Path | None = None, from_csv: str | Path | None = None, out: str | Path = "leaderboard",
+             figures: bool = True, reps: int = 2000, default_db: str | Path = "results/ebo_bench.db") -> list[Path]:
+    """Regenerate ``out``: README.md, index.html, results.csv, cells.csv, random_policy.csv,
+    random_policy_curve.csv and figures/. Returns the files written."""
+    from ebo_bench.leaderboard.page import html_page
+
+    out = Path(out)
+    if reps < 1:
+        raise LeaderboardError(f"--reps must be >= 1, got {reps}")
+    if out.exists() and not out.is_dir():
+        raise LeaderboardError(f"--out {out} is a file; give a folder (it is created if missing)")
+    if from_csv is not None:
+        curves, cells = load_export(from_csv)
+        diverged = load_diverged(Path(from_csv).with_name("diverged.csv"))
+    else:
+        curves, cells = load_database(db if db is not None else default_db)
+        diverged = diverged_jobs(db if db is not None else default_db)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise LeaderboardError(f"cannot create --out {out}: {error.strerror or error}") from None
+    # An export carries its measured random-policy bounds: regenerating from it needs no env.
+    here = [Path(from_csv).parent] if from_csv is not None else []
+    randoms = random_returns(cells, [d / "random_policy.csv" for d in here] + [out / "random_policy.csv"])
+    # From an export that carries its curve bounds nothing is measured: the same page anywhere,
+    # whatever task data (MNIST) this machine has.
+    curve_caches = [d / "random_policy_curve.csv" for d in here]
+    measure = not any(c.is_file() for c in curve_caches)
+    curve_bounds, curve_missing = random_curves(cells, curve_caches + [out / "random_policy_curve.csv"], measure)
+    results = scores.compute(curves, cells, randoms, reps, curve_bounds, curve_missing)
+    results["tier"] = markdown.tier_line(cells)
+    readme = markdown.readme(results, figures) + markdown.diverged_section(diverged)
+    written = []
+    figure_paths = draw_figures(curves, results, out / "figures") if figures else []
+    page = html_page(results, [p.relative_to(out).as_posix() for p in figure_paths])
+    files = [("results.csv", _csv(curves)), ("cells.csv", _csv(cells)), ("random_policy.csv", _csv(randoms)),
+             ("random_policy_curve.csv", _csv(curve_bounds)), ("README.md", readme), ("index.html", page)]
+    if not diverged.empty:
+        files.insert(4, ("diverged.csv", _csv(diverged)))
+    elif (out / "diverged.csv").is_file():  # from an earlier database: no longer true
+        (out / "diverged.csv").unlink()
+    for name, text in files:
+        path = out / name
+        if not path.is_file() or path.read_text() != text:  # leave identical files untouched
+            path.write_text(text)
+        written.append(path)
+    return written + figure_paths
