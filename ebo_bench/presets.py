@@ -22,7 +22,8 @@ PAPER_UPDATES: dict[str, int] = {
     "GaussianBandit-misc": 50,
     "Catch-bsuite": 50,
 }
-DEFAULT_UPDATES = 1220  # = 1e7 // (64 * 128)
+STEPS_PER_UPDATE = 64 * 128  # env steps per seed of one PPO update (64 envs x 128 steps): the paper's x-axis unit
+DEFAULT_UPDATES = 1220  # = 1e7 // STEPS_PER_UPDATE
 PAPER_ENV_KWARGS: dict[str, dict[str, Any]] = {"DeepSea-bsuite": {"size": 15}}
 PAPER_GYMNAX = "0.0.x"
 

@@ -22,6 +22,7 @@ travels with its checkpoint and resumes on the node).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -35,9 +36,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ebo_bench.presets import DEFAULT_UPDATES, PAPER_UPDATES, paper_preset
+from ebo_bench.presets import DEFAULT_UPDATES, PAPER_UPDATES, STEPS_PER_UPDATE, paper_preset
 
-STEPS_PER_UPDATE = 64 * 128  # the paper's PPO rollout per seed (num_envs x num_steps)
 BUSY_TIMEOUT_MS = 600_000  # a writer waits this long for the database lock before giving up
 
 
@@ -143,11 +143,27 @@ class Cell:
 
     @property
     def num_updates(self) -> int:
-        return self.total_timesteps // STEPS_PER_UPDATE
+        """Updates (iterations) of the cell's agent: its budget over its own env steps per update."""
+        return self.total_timesteps // steps_per_update(self.agent.algo, self.env, self.agent.overrides)
 
     @property
     def work(self) -> float:
         return self.num_updates * len(self.seeds) * COST_WEIGHT.get(self.agent.algo, 1.0)
+
+
+@functools.cache
+def steps_per_update(algo: str, env: str, overrides: tuple[tuple[str, Any], ...] = ()) -> int:
+    """Env steps per seed of one update of ``algo`` on ``env`` with ``overrides``: a value agent's
+    ``iteration_steps``, PPO's ``num_envs x num_steps``, from its default configuration there (an
+    agent registered without one: PPO's ``STEPS_PER_UPDATE``)."""
+    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+
+    if algo not in DEFAULT_CONFIGS:
+        return STEPS_PER_UPDATE
+    config = {**dataclasses.asdict(default_config(algo, env)), **dict(overrides)}
+    if "iteration_steps" in config:
+        return int(config["iteration_steps"])
+    return int(config["num_envs"]) * int(config["num_steps"])
 
 
 def scaled_total_timesteps(env: str, budget_scale: float) -> int:

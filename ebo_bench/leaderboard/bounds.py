@@ -19,9 +19,19 @@ RANDOM_FIELDS = ("env", "gymnax_compat", "env_kwargs", "method", "episodes", "ra
 RANDOM_METHOD = ("uniform-random actions, 64 envs reset with seed 0, actions from numpy default_rng(0), "
                  "first 4 episodes per env")
 
-CURVE_BOUND_FIELDS = ("env", "gymnax_compat", "env_kwargs", "method", "updates", "random_mean", "random_mean_se")
-CURVE_METHOD = ("uniform-random actions, 64 envs reset with seed 0, actions from numpy default_rng(0), the paper "
-                "metric over the cells' updates of 128 steps")
+CURVE_BOUND_FIELDS = ("env", "gymnax_compat", "env_kwargs", "method", "updates", "num_envs", "steps_per_env",
+                      "random_mean", "random_mean_se")
+PPO_LAYOUT = (64, 128)  # the paper's PPO rollout per seed and update: 64 envs x 128 steps
+
+
+def curve_method(num_envs: int, steps_per_env: int) -> str:
+    """How the random policy's curve is measured, for a cell layout of ``num_envs`` envs x
+    ``steps_per_env`` steps per update (per seed)."""
+    return (f"uniform-random actions, {num_envs} envs reset with seed 0, actions from numpy default_rng(0), the paper "
+            f"metric over the cells' updates of {steps_per_env} steps")
+
+
+CURVE_METHOD = curve_method(*PPO_LAYOUT)
 NOT_MEASURED = "the random policy's curve was not measured: the task's data was missing where this was first generated"
 
 
@@ -111,41 +121,65 @@ def random_policy_curve(env: str, updates: int, env_kwargs: dict[str, Any] | Non
     return st.mean_and_standard_error(per_env / updates)
 
 
-def random_curves(cells: Any, caches: Sequence[Path], measure: bool = True) -> tuple[Any, dict[str, str]]:
-    """The random policy's mean over training of every task in ``cells`` at its cells' number of
-    updates, reusing rows from ``caches`` (random_policy_curve.csv files) and measuring the others
-    if ``measure``; and, per task without one (its data missing where it was generated, its agents
-    trained for different budgets), why."""
+def _read_curve_caches(caches: Sequence[Path]) -> Any:
     import pandas as pd
 
-    found = [pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
-                         keep_default_na=False) for cache in caches if cache.is_file()]
-    known = pd.concat(found, ignore_index=True) if found else pd.DataFrame(columns=list(CURVE_BOUND_FIELDS))
+    found = []
+    for cache in caches:
+        if not cache.is_file():
+            continue
+        frame = pd.read_csv(cache, dtype={"env": str, "gymnax_compat": str, "env_kwargs": str, "method": str},
+                            keep_default_na=False)
+        if "num_envs" not in frame.columns:  # written before the layout had columns: only PPO's was measured
+            frame = frame[frame["method"] == CURVE_METHOD].assign(num_envs=PPO_LAYOUT[0], steps_per_env=PPO_LAYOUT[1])
+        found.append(frame)
+    return pd.concat(found, ignore_index=True) if found else pd.DataFrame(columns=list(CURVE_BOUND_FIELDS))
+
+
+def random_curves(cells: Any, caches: Sequence[Path], measure: bool = True) -> tuple[Any, dict[str, str]]:
+    """The random policy's mean over training of every task in ``cells``, one row per layout of its
+    cells (envs x steps per update, and updates: each cell's metric is averaged as its own run's
+    is), reusing rows from ``caches`` (random_policy_curve.csv files) and measuring the others if
+    ``measure``; and, per task without one (its data missing where it was generated, its agents
+    trained for different env-step budgets), why."""
+    import pandas as pd
+
+    known = _read_curve_caches(caches)
     rows, missing = [], {}
     for env, group in cells.groupby("env", sort=False):
-        budgets = sorted(set(group["num_updates"]))
+        budgets = sorted(set(group["total_timesteps"]))
         if len(budgets) != 1:
-            missing[env] = f"its agents trained for different budgets ({', '.join(map(str, budgets))} updates)"
+            steps = ", ".join(f"{b:,}" for b in budgets)
+            missing[env] = f"its agents trained for different budgets ({steps} env steps)"
             continue
-        updates, compat, kwargs = int(budgets[0]), group["gymnax_compat"].iloc[0], group["env_kwargs"].iloc[0]
-        hit = known[(known["env"] == env) & (known["gymnax_compat"] == compat) & (known["env_kwargs"] == kwargs)
-                    & (known["method"] == CURVE_METHOD) & (known["updates"].astype(int) == updates)] \
-            if len(known) else known
-        if len(hit):
-            rows.append({k: hit.iloc[0][k] for k in CURVE_BOUND_FIELDS})
-            continue
-        if not measure:  # it was measured when the export was written, or its data was missing there
-            missing[env] = NOT_MEASURED
-            continue
-        try:
-            mean, error = random_policy_curve(env, updates, json.loads(kwargs or "{}"), compat or "0.0.x")
-        except FileNotFoundError:  # a task's data (MNIST) is missing here: say so in the tables
-            missing[env] = NOT_MEASURED
-            continue
-        rows.append({"env": env, "gymnax_compat": compat, "env_kwargs": kwargs, "method": CURVE_METHOD,
-                     "updates": updates, "random_mean": mean, "random_mean_se": error})
+        compat, kwargs = group["gymnax_compat"].iloc[0], group["env_kwargs"].iloc[0]
+        task_rows = []
+        layouts = sorted(set(zip(group["num_updates"], group["num_envs"], group["steps_per_env"], strict=True)))
+        for updates, num_envs, steps in ((int(u), int(n), int(t)) for u, n, t in layouts):
+            method = curve_method(num_envs, steps)
+            hit = known[(known["env"] == env) & (known["gymnax_compat"] == compat) & (known["env_kwargs"] == kwargs)
+                        & (known["method"] == method) & (known["updates"].astype(int) == updates)] \
+                if len(known) else known
+            if len(hit):
+                task_rows.append({k: hit.iloc[0][k] for k in CURVE_BOUND_FIELDS})
+                continue
+            if not measure:  # it was measured when the export was written, or its data was missing there
+                missing[env] = NOT_MEASURED
+                break
+            try:
+                mean, error = random_policy_curve(env, updates, json.loads(kwargs or "{}"), compat or "0.0.x",
+                                                  num_envs=num_envs, steps_per_update=steps)
+            except FileNotFoundError:  # a task's data (MNIST) is missing here: say so in the tables
+                missing[env] = NOT_MEASURED
+                break
+            task_rows.append({"env": env, "gymnax_compat": compat, "env_kwargs": kwargs, "method": method,
+                              "updates": updates, "num_envs": num_envs, "steps_per_env": steps, "random_mean": mean,
+                              "random_mean_se": error})
+        if env not in missing:
+            rows += task_rows
     out = pd.DataFrame(rows, columns=list(CURVE_BOUND_FIELDS)).astype(
-        {"updates": np.int64, "random_mean": np.float64, "random_mean_se": np.float64})
-    out = out.assign(_t=out["env"].map(task_order(out["env"]))).sort_values("_t").drop(columns="_t") \
+        {"updates": np.int64, "num_envs": np.int64, "steps_per_env": np.int64, "random_mean": np.float64,
+         "random_mean_se": np.float64})
+    out = out.assign(_t=out["env"].map(task_order(out["env"]))).sort_values("_t", kind="stable").drop(columns="_t") \
         .reset_index(drop=True)
     return out, missing

@@ -2,11 +2,22 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
 from ebo_bench.leaderboard.errors import LeaderboardError
 from ebo_bench.leaderboard.loading import seed_text
+
+# The runner's reason starts "seed 9 diverged at update 0: ..." with the 0-based update; the table
+# has its own seed and (1-based, as every update the leaderboard shows) update columns.
+_WHERE = re.compile(r"^seeds? [0-9, ]+ diverged at update [0-9]+: ")
+
+
+def what_diverged(reason: str) -> str:
+    """The reason without its "seed ... diverged at update N: " prefix: which value of which seed."""
+    return _WHERE.sub("", reason)
+
 
 DIVERGED_FIELDS = ("agent", "env", "seeds", "job_id", "diverged_update", "reason")
 
@@ -20,7 +31,7 @@ def diverged_jobs(path: str | Path) -> Any:
 
     with ResultsStore(path, readonly=True) as store:
         rows = [(job_agent_name(j), j["env"], seed_text(j["seeds"]), int(j["job_id"]),
-                 int(j["diverged_update"]) + 1, j.get("diverged_reason") or "")
+                 int(j["diverged_update"]) + 1, what_diverged(j.get("diverged_reason") or ""))
                 for j in store.jobs() if j["status"] == "diverged"]
     return pd.DataFrame(rows, columns=list(DIVERGED_FIELDS))
 

@@ -15,9 +15,37 @@ from ebo_bench.leaderboard.errors import LeaderboardError
 
 CURVE_FIELDS = ("agent", "env", "seed", "update", "env_steps", "paper_metric")
 CELL_FIELDS = ("agent", "algo", "clip_eps", "env", "seeds", "num_seeds", "total_timesteps", "num_updates",
-               "paper_updates", "budget_scale", "gymnax_compat", "env_kwargs", "device", "torch_threads",
-               "package_version", "git_revision", "torch_version", "config_hash", "launcher", "hardware",
-               "wall_time_s", "job_ids")
+               "num_envs", "steps_per_env", "paper_updates", "budget_scale", "gymnax_compat", "env_kwargs", "device",
+               "torch_threads", "package_version", "git_revision", "torch_version", "config_hash", "launcher",
+               "hardware", "cpu_model", "torch_cpu_capability", "wall_time_s", "job_ids")
+TEXT_FIELDS = ("agent", "algo", "env", "seeds", "gymnax_compat", "env_kwargs", "device", "package_version",
+               "git_revision", "torch_version", "config_hash", "launcher", "hardware", "cpu_model",
+               "torch_cpu_capability", "job_ids")
+# Columns an export written before they existed lacks, and what they were then: every cell was a
+# PPO-family agent at PPO's 64 envs x 128 steps per update, and runs did not record their CPU.
+PPO_FAMILY = ("ppo", "ecppo", "laplace-ecppo")
+ADDED_FIELDS = {"num_envs": 64, "steps_per_env": 128, "cpu_model": "", "torch_cpu_capability": ""}
+
+
+def layout(agent_config: dict[str, Any]) -> tuple[int, int]:
+    """``(envs, steps per env)`` of one update (iteration) per seed, from a run's recorded agent
+    configuration: a value agent's ``num_envs`` x ``iteration_steps / num_envs``, PPO's
+    ``num_envs`` x ``num_steps``; a ``KeyError`` naming what is missing otherwise."""
+    if "iteration_steps" in agent_config:
+        envs = int(agent_config.get("num_envs", 1))
+        return envs, int(agent_config["iteration_steps"]) // envs
+    if "num_steps" in agent_config:
+        return int(agent_config["num_envs"]), int(agent_config["num_steps"])
+    raise KeyError("neither iteration_steps nor num_envs and num_steps")
+
+
+def recorded(job: dict[str, Any], key: str) -> str:
+    """A provenance value the job recorded (as a column, or in its settings or configuration),
+    else ``""`` (jobs trained before runs recorded it)."""
+    for where in (job, job.get("settings") or {}, job.get("config") or {}):
+        if where.get(key) not in (None, ""):
+            return str(where[key])
+    return ""
 
 
 def seed_text(seeds: Sequence[int]) -> str:
@@ -95,6 +123,11 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                     curve_rows.append((name, env, seed, int(row["update_index"]) + 1, int(row["env_steps"]),
                                        float(row["paper_metric"])))
             agent_config = latest["config"]["agent"]
+            try:
+                num_envs, steps_per_env = layout(agent_config)
+            except KeyError as error:
+                raise LeaderboardError(f"results database {path}: job {latest['job_id']} ({name} on {env}) records "
+                                       f"no rollout layout in its agent configuration ({error.args[0]})") from None
             paper_updates = PAPER_UPDATES.get(env, DEFAULT_UPDATES)
             launcher, machine, scale = sweep_rows.get(latest["job_id"], ("train", None, None))
             if scale is None:  # trained by `ebo-bench train`: the budget as a fraction of the paper's
@@ -104,6 +137,7 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                 "agent": name, "algo": latest["algo"], "clip_eps": agent_config.get("clip_eps"), "env": env,
                 "seeds": seed_text(by_seed), "num_seeds": len(by_seed),
                 "total_timesteps": int(agent_config["total_timesteps"]), "num_updates": int(latest["num_updates"]),
+                "num_envs": num_envs, "steps_per_env": steps_per_env,
                 "paper_updates": paper_updates,
                 "budget_scale": float(scale),
                 "gymnax_compat": latest["config"].get("gymnax_compat"),
@@ -111,7 +145,8 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                 "device": latest["settings"].get("device"), "torch_threads": latest["settings"].get("torch_threads"),
                 "package_version": latest["package_version"], "git_revision": latest["git_revision"],
                 "torch_version": latest["torch_version"], "config_hash": latest["config_hash"],
-                "launcher": launcher, "hardware": machine or "unrecorded", "wall_time_s": round(wall, 3),
+                "launcher": launcher, "hardware": machine or "unrecorded", "cpu_model": recorded(latest, "cpu_model"),
+                "torch_cpu_capability": recorded(latest, "torch_cpu_capability"), "wall_time_s": round(wall, 3),
                 "job_ids": " ".join(map(str, used_jobs)),
             })
     curves = pd.DataFrame(curve_rows, columns=list(CURVE_FIELDS))
@@ -131,13 +166,15 @@ def load_export(path: str | Path) -> tuple[Any, Any]:
                                    "cells.csv; give --from the results.csv of such a folder")
     try:
         curves = pd.read_csv(path, dtype={"agent": str, "env": str}, keep_default_na=True)
-        cells = pd.read_csv(cells_path, dtype={c: str for c in ("agent", "algo", "env", "seeds", "gymnax_compat",
-                                                                 "env_kwargs", "device", "package_version",
-                                                                 "git_revision", "torch_version", "config_hash",
-                                                                 "launcher", "hardware", "job_ids")},
-                            keep_default_na=False)
+        cells = pd.read_csv(cells_path, dtype=dict.fromkeys(TEXT_FIELDS, str), keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
         raise LeaderboardError(f"cannot read the export {path}: {error}") from None
+    if "num_envs" not in cells.columns and "algo" in cells.columns:
+        others = sorted(set(cells["algo"]) - set(PPO_FAMILY))
+        if others:
+            raise LeaderboardError(f"the export {path} has agents {others} but no layout columns (num_envs, "
+                                   "steps_per_env); regenerate it from the database")
+        cells = cells.assign(**{k: v for k, v in ADDED_FIELDS.items() if k not in cells.columns})
     missing = [c for c in CURVE_FIELDS if c not in curves.columns] + [c for c in CELL_FIELDS if c not in cells.columns]
     if missing:
         raise LeaderboardError(f"the export {path} lacks columns {missing}; regenerate it from the database")
@@ -163,10 +200,10 @@ def _canonical(curves: Any, cells: Any) -> tuple[Any, Any]:
     curves = curves.astype({"agent": str, "env": str, "seed": np.int64, "update": np.int64, "env_steps": np.int64,
                             "paper_metric": np.float64})
     cells = cells.astype({"clip_eps": np.float64, "num_seeds": np.int64, "total_timesteps": np.int64,
-                          "num_updates": np.int64, "paper_updates": np.int64, "budget_scale": np.float64,
+                          "num_updates": np.int64, "num_envs": np.int64, "steps_per_env": np.int64,
+                          "paper_updates": np.int64, "budget_scale": np.float64,
                           "torch_threads": np.int64, "wall_time_s": np.float64})
-    for column in ("agent", "algo", "env", "seeds", "gymnax_compat", "env_kwargs", "device", "package_version",
-                   "git_revision", "torch_version", "config_hash", "launcher", "hardware", "job_ids"):
+    for column in TEXT_FIELDS:
         cells[column] = cells[column].fillna("").astype(str)
     order = task_order(cells["env"])
     curves = curves.assign(_t=curves["env"].map(order)).sort_values(["_t", "agent", "seed", "update"]) \

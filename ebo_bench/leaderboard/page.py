@@ -10,6 +10,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from ebo_bench.colours import agent_styles, css_colour
+
 SCRIPT = r"""
 const params = new URLSearchParams(location.search);
 function cellValue(cell) {
@@ -134,13 +136,18 @@ def html_page(frames: dict[str, Any], figures: Sequence[str]) -> str:
     cells, summary, agents, envs = frames["cells"], frames["summary"], frames["agents"], frames["envs"]
     tier = frames["tier"].replace("**", "")
     cell_index = cells.set_index(["agent", "env"])
-    budgets = cells.drop_duplicates("env").set_index("env")
+    budgets = {env: sorted({(int(r.num_updates), int(r.num_envs) * int(r.steps_per_env))
+                            for r in group.itertuples(index=False)}) for env, group in cells.groupby("env", sort=False)}
+    styles = agent_styles(agents, dict(zip(cells["agent"], cells["algo"], strict=True)))
+    swatches = " ".join(f'<span class="agent" style="color:{css_colour(styles[a]["color"])}">&#9632;</span> '
+                        f"{html.escape(a)}" for a in agents)
     parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
              "<title>ebo-bench leaderboard</title>", f"<style>{STYLE}</style></head><body>",
              "<h1>ebo-bench leaderboard</h1>",
-             f'<p class="tier" id="tier">{html.escape(tier)}. Budgets per task (updates of 64 envs x 128 steps per '
-             "seed): " + ", ".join(f"{html.escape(e)} {int(budgets.loc[e, 'num_updates'])}" for e in envs)
-             + ". Every number is defined in README.md beside this page.</p>"]
+             f'<p class="tier" id="tier">{html.escape(tier)}. Budgets per task (updates x env steps per update, per '
+             "seed): " + ", ".join(f"{html.escape(e)} " + " / ".join(f"{u} x {n}" for u, n in budgets[e]) for e in envs)
+             + ". Every number is defined in README.md beside this page.</p>",
+             f'<p id="colours">Agent colours in every figure: {swatches}</p>']
 
     rows = []
     for r in summary.itertuples(index=False):

@@ -75,10 +75,17 @@ def best_agent(group: Any, column: str) -> Any:
     return finite.sort_values([column, "agent"], ascending=[False, True]).iloc[0] if len(finite) else None
 
 
-def clearly_above(high: float, low: float, low_se: float) -> bool:
-    """``high`` above ``low`` by more than 1.96 standard errors of ``low`` and by more than float
-    rounding (an agent that equals a deterministic random policy is not above it)."""
-    return bool(high - low > max(1.96 * low_se, 1e-9 * max(abs(high), abs(low), 1.0)))
+def clearly_above(high: float, low: float, low_se: float, high_se: float = 0.0) -> bool:
+    """``high`` above ``low`` by more than 1.96 standard errors of their difference (the random
+    estimate's and, where the upper bound is an agent's mean over seeds, that mean's; an analytic
+    optimum has none) and by more than float rounding (an agent that equals a deterministic random
+    policy is not above it)."""
+    se = math.hypot(low_se, high_se) if math.isfinite(high_se) else low_se
+    return bool(high - low > max(1.96 * se, 1e-9 * max(abs(high), abs(low), 1.0)))
+
+
+def layout_text(num_envs: int, steps_per_env: int) -> str:
+    return f"{num_envs} env{'s' if num_envs != 1 else ''} x {steps_per_env} steps"
 
 
 def normalisation_bounds(summary: Any, randoms: Any, curve_bounds: Any | None = None,
@@ -87,10 +94,12 @@ def normalisation_bounds(summary: Any, randoms: Any, curve_bounds: Any | None = 
 
     Final: ``low_final`` = the random policy's episode return, ``high_final`` = the analytic
     optimum where known, else the best agent's final mean in this table. Mean over training:
-    ``low_mean`` = the random policy's paper metric averaged over the same updates (it too is 0 until
-    an env's first episode ends), ``high_mean`` = the best agent's mean over training in this table.
+    ``low_mean`` = the random policy's paper metric averaged over the same updates of the same
+    layout (envs x steps per update) as the cell's own (it too is 0 until an env's first episode
+    ends; a task whose cells have several layouts has one low bound per layout, ``mean_lows``, and
+    ``low_mean`` is NaN), ``high_mean`` = the best agent's mean over training in this table.
     A bound pair is ``usable_<kind>`` only if high is above low by more than 1.96 standard errors of
-    the random-policy estimate, else normalised scores would be noise divided by noise."""
+    their difference, else normalised scores would be noise divided by noise."""
     import pandas as pd
 
     curve_bounds = curve_bounds if curve_bounds is not None else pd.DataFrame(columns=list(CURVE_BOUND_FIELDS))
@@ -101,38 +110,51 @@ def normalisation_bounds(summary: Any, randoms: Any, curve_bounds: Any | None = 
         low, low_se = float(random_row["random_return"]), float(random_row["random_return_se"])
         best_final, best_mean = best_agent(group, "final_mean"), best_agent(group, "auc_mean")
         if env in KNOWN_BEST:
-            high, source, kind = KNOWN_BEST[env][0], KNOWN_BEST[env][1], "analytic optimum"
+            high, high_se, source, kind = KNOWN_BEST[env][0], 0.0, KNOWN_BEST[env][1], "analytic optimum"
         elif best_final is not None:
-            high, source, kind = float(best_final["final_mean"]), f"{best_final['agent']}, final", BEST_AGENT
+            high, high_se = float(best_final["final_mean"]), float(best_final["final_se"])
+            source, kind = f"{best_final['agent']}, final", BEST_AGENT
         else:
-            high, source, kind = math.nan, "every run NaN", BEST_AGENT
+            high, high_se, source, kind = math.nan, 0.0, "every run NaN", BEST_AGENT
         row = {"env": env, "low_final": low, "low_final_se": low_se, "high_final": high, "high_final_kind": kind,
-               "high_final_source": source, "usable_final": clearly_above(high, low, low_se)}
+               "high_final_source": source, "usable_final": clearly_above(high, low, low_se, high_se)}
         curve = curve_bounds[curve_bounds["env"] == env]
         if len(curve) and best_mean is not None:
-            low_m, low_m_se = float(curve["random_mean"].iloc[0]), float(curve["random_mean_se"].iloc[0])
-            high_m = float(best_mean["auc_mean"])
-            row.update(low_mean=low_m, low_mean_se=low_m_se, high_mean=high_m,
+            lows = {(int(r.num_envs), int(r.steps_per_env), int(r.updates)): (float(r.random_mean),
+                                                                                float(r.random_mean_se))
+                    for r in curve.itertuples(index=False)}
+            high_m, high_m_se = float(best_mean["auc_mean"]), float(best_mean["auc_se"])
+            low_m, low_m_se = next(iter(lows.values())) if len(lows) == 1 else (math.nan, math.nan)
+            row.update(low_mean=low_m, low_mean_se=low_m_se, mean_lows=lows, high_mean=high_m, high_mean_se=high_m_se,
                        high_mean_source=f"{best_mean['agent']}, mean over training",
-                       usable_mean=clearly_above(high_m, low_m, low_m_se), mean_note="")
+                       usable_mean=all(clearly_above(high_m, m, se, high_m_se) for m, se in lows.values()),
+                       mean_note="")
         else:
-            row.update(low_mean=math.nan, low_mean_se=math.nan, high_mean=math.nan, high_mean_source="",
-                       usable_mean=False, mean_note=curve_missing.get(env) or (
+            row.update(low_mean=math.nan, low_mean_se=math.nan, mean_lows={}, high_mean=math.nan,
+                       high_mean_se=math.nan, high_mean_source="", usable_mean=False,
+                       mean_note=curve_missing.get(env) or (
                            "every run NaN" if best_mean is None else "no random-policy curve measured"))
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def score_matrices(scores: Any, bounds: Any, agents: Sequence[str], envs: Sequence[str], kind: str) -> dict:
+def score_matrices(scores: Any, bounds: Any, agents: Sequence[str], envs: Sequence[str], kind: str,
+                   cells: Any | None = None) -> dict:
     """Per agent a ``(runs, tasks)`` matrix of min-max normalised ``kind`` scores (``final`` or
-    ``mean``) over ``envs`` with that kind's bounds; each task keeps its first n seeds, n the fewest
-    any task of the agent has."""
+    ``mean``) over ``envs`` with that kind's bounds (for ``mean``, the low bound of the cell's own
+    layout, looked up in ``cells``, where the task has several); each task keeps its first n
+    seeds, n the fewest any task of the agent has."""
     indexed = bounds.set_index("env")
+    cell_index = cells.set_index(["agent", "env"]) if cells is not None else None
     out = {}
     for agent in agents:
         columns = []
         for env in envs:
             low, high = indexed.loc[env, [f"low_{kind}", f"high_{kind}"]]
+            if kind == "mean" and cell_index is not None and math.isnan(float(low)):
+                cell = cell_index.loc[(agent, env)]
+                key = (int(cell["num_envs"]), int(cell["steps_per_env"]), int(cell["num_updates"]))
+                low = indexed.loc[env, "mean_lows"][key][0]
             values = scores[(scores["agent"] == agent) & (scores["env"] == env)].sort_values("seed")[kind].to_numpy()
             columns.append(st.min_max_normalise(values, float(low), float(high)))
         n = min(len(c) for c in columns)
@@ -153,23 +175,28 @@ def aggregate_table(matrices: dict[str, np.ndarray], reps: int) -> Any:
     return pd.DataFrame(rows)
 
 
-def _settings_equal(a: float, b: float) -> bool:
-    return (math.isnan(a) and math.isnan(b)) or a == b
+def settings_of(agent: str, algo: str) -> str:
+    """The settings part of a leaderboard name, the name with its algo taken off: ``-c0.2`` of
+    ``ecppo-c0.2``, ``""`` of ``bootdqn``, ``+gamma=0.9`` of ``dqn+gamma=0.9``. Names are built from
+    the agent's own naming settings (``ebo_bench.sweep.job_agent_name``), so two agents of
+    different families with the same settings part were run with the same settings."""
+    return agent[len(algo):] if agent.startswith(algo) else agent
 
 
 def comparisons(cells: Any) -> list[tuple[str, str | None, list[str]]]:
     """Per challenger (an agent whose algo has a baseline in ``BASELINE_OF``): the baseline agent
-    of the same settings (clip range) if the table has one, and every agent of its baseline family."""
+    of the same settings (``settings_of``: the clip range of the PPO family, none of a value agent
+    at its defaults) if the table has one, and every agent of its baseline family."""
     agents = cells.drop_duplicates("agent").set_index("agent")
     order = agent_order(list(agents.index))
     out = []
     for name in order:
-        base_algo = BASELINE_OF.get(agents.loc[name, "algo"])
+        algo = agents.loc[name, "algo"]
+        base_algo = BASELINE_OF.get(algo)
         if base_algo is None:
             continue
         family = [a for a in order if agents.loc[a, "algo"] == base_algo]
-        clip = float(agents.loc[name, "clip_eps"])
-        same = [a for a in family if _settings_equal(float(agents.loc[a, "clip_eps"]), clip)]
+        same = [a for a in family if settings_of(a, base_algo) == settings_of(name, algo)]
         out.append((name, same[0] if same else None, family))
     return out
 
@@ -277,9 +304,11 @@ def compute(curves: Any, cells: Any, randoms: Any, reps: int, curve_bounds: Any 
         results[f"agg_envs_{kind}"] = agg_envs
         if not agg_envs:
             continue
-        matrices = score_matrices(scores, bounds, agents, agg_envs, kind)
+        matrices = score_matrices(scores, bounds, agents, agg_envs, kind, cells)
         results[f"aggregate_{kind}"], results[f"matrices_{kind}"] = aggregate_table(matrices, reps), matrices
         matrices_by_kind[kind] = matrices
+        pooled = np.concatenate([m.reshape(-1) for m in matrices.values()])
+        results[f"outside_{kind}"] = (float((pooled > 1).mean()), float((pooled < 0).mean()))
     improvement_pairs = [(x, y) for x, _, family in pairs for y in family]
     results["improvement"] = improvement_table(matrices_by_kind, improvement_pairs, reps) if matrices_by_kind \
         else None

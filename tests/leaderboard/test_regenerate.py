@@ -17,6 +17,7 @@ AGENTS = {"ppo-c0.1": ("ppo", 0.1), "ppo-c0.2": ("ppo", 0.2), "ppo-c0.4": ("ppo"
 TASKS = {"CartPole-v1": (20.0, 200.0), "Catch-bsuite": (-0.6, 0.4)}  # start and end of the synthetic curves
 SEEDS = [0, 1, 2]
 UPDATES = {"CartPole-v1": 4, "Catch-bsuite": 1}  # 0.02 of the paper's 200 and 50
+PPO_LAYOUT = {"num_envs": 64, "num_steps": 128}  # recorded with every run: the random bound's layout
 
 
 def fixture_database(path, tasks=TASKS, updates=UPDATES, nan_run: bool = False) -> None:
@@ -26,7 +27,7 @@ def fixture_database(path, tasks=TASKS, updates=UPDATES, nan_run: bool = False) 
         for t, (env, (start, end)) in enumerate(tasks.items()):
             for a, (name, (algo, clip)) in enumerate(AGENTS.items()):
                 config = {"algo": algo, "env": env, "env_kwargs": {}, "gymnax_compat": "0.0.x",
-                          "agent": {"clip_eps": clip, "total_timesteps": updates[env] * 8192}}
+                          "agent": {"clip_eps": clip, "total_timesteps": updates[env] * 8192, **PPO_LAYOUT}}
                 job_id, run_ids = store.create_job(
                     algo, env, SEEDS, config, f"hash-{name}-{env}", {"device": "cpu", "torch_threads": 1},
                     updates[env], {"package_version": "0.1.0", "git_revision": "abc", "torch_version": "2.x"})
@@ -127,7 +128,7 @@ def test_missing_task_data_for_a_bound_is_a_clear_error(tmp_path, monkeypatch):
     db = tmp_path / "mnist.db"
     with ResultsStore(db) as store:
         config = {"algo": "ppo", "env": "MNISTBandit-bsuite", "env_kwargs": {}, "gymnax_compat": "0.0.x",
-                  "agent": {"clip_eps": 0.2, "total_timesteps": 8192}}
+                  "agent": {"clip_eps": 0.2, "total_timesteps": 8192, **PPO_LAYOUT}}
         job_id, run_ids = store.create_job("ppo", "MNISTBandit-bsuite", [0], config, "h", {"device": "cpu",
                                            "torch_threads": 1}, 1, {"package_version": "0.1.0"})
         store.record_update(job_id, run_ids, 0, {"paper_metric": np.array([0.1]), "env_steps": np.array([8192])})
@@ -141,7 +142,7 @@ def test_jobs_of_one_configuration_pool_their_seeds(tmp_path):
     a seed trained twice counts once, from the later job."""
     db = tmp_path / "two.db"
     config = {"algo": "ppo", "env": "Catch-bsuite", "env_kwargs": {}, "gymnax_compat": "0.0.x",
-              "agent": {"clip_eps": 0.2, "total_timesteps": 8192}}
+              "agent": {"clip_eps": 0.2, "total_timesteps": 8192, **PPO_LAYOUT}}
     with ResultsStore(db) as store:
         for seeds, level in (([0, 1, 2], 0.1), ([2, 3], 0.5)):
             job_id, run_ids = store.create_job("ppo", "Catch-bsuite", seeds, config, "same-hash",
@@ -174,3 +175,40 @@ def test_paper_tier_and_a_nan_run_in_the_tables(tmp_path):
     again = tmp_path / "again"
     generate(from_csv=out / "results.csv", out=again, reps=50, figures=False)
     assert digest(again) == digest(out)  # the tier regenerates from its export
+
+
+def test_header_names_the_runs_cpu_where_recorded(tmp_path):
+    db = tmp_path / "cpu.db"
+    fixture_database(db)
+    out = tmp_path / "before"
+    generate(db=db, out=out, reps=20, figures=False)
+    assert "Runs' CPU" not in (out / "README.md").read_text()  # nothing recorded: no line
+    with ResultsStore(db) as store:  # as a run that records them would (its settings)
+        store.conn.execute("UPDATE jobs SET settings = json_set(settings, '$.cpu_model', 'AMD EPYC 7B13', "
+                           "'$.torch_cpu_capability', 'AVX2')")
+        store.conn.commit()
+    out = tmp_path / "after"
+    generate(db=db, out=out, reps=20, figures=False)
+    assert "Runs' CPU: AMD EPYC 7B13; torch CPU capability: AVX2." in (out / "README.md").read_text()
+    again = tmp_path / "again"
+    generate(from_csv=out / "results.csv", out=again, reps=20, figures=False)
+    assert digest(again) == digest(out)
+
+
+def test_an_old_export_without_layout_columns(tmp_path):
+    """Exports written before cells.csv had the layout: PPO-family cells were all 64 x 128; any
+    other agent there cannot be placed and is refused."""
+    import pandas as pd
+
+    db = tmp_path / "fixture.db"
+    fixture_database(db)
+    first = tmp_path / "first"
+    generate(db=db, out=first, reps=20, figures=False)
+    cells = pd.read_csv(first / "cells.csv", keep_default_na=False)
+    cells.drop(columns=["num_envs", "steps_per_env", "cpu_model", "torch_cpu_capability"]).to_csv(
+        first / "cells.csv", index=False)
+    generate(from_csv=first / "results.csv", out=tmp_path / "old", reps=20, figures=False)
+    assert (tmp_path / "old" / "README.md").read_text() == (first / "README.md").read_text()
+    cells.assign(algo="bootdqn").drop(columns=["num_envs", "steps_per_env"]).to_csv(first / "cells.csv", index=False)
+    with pytest.raises(LeaderboardError, match=r"agents \['bootdqn'\] but no layout columns"):
+        generate(from_csv=first / "results.csv", out=tmp_path / "refused", reps=20, figures=False)

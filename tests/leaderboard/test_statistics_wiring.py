@@ -36,9 +36,12 @@ def randoms_frame(returns: dict[str, tuple[float, float]]) -> pd.DataFrame:
                          "random_return_se": [v[1] for v in returns.values()], "episodes": 256})
 
 
-def curve_bounds_frame(means: dict[str, tuple[float, float]]) -> pd.DataFrame:
+def curve_bounds_frame(means: dict[str, tuple[float, float]], layout: tuple[int, int, int] = (64, 128, 4)
+                       ) -> pd.DataFrame:
+    """Random-policy curve bounds of one cell layout (envs, steps per env, updates) per task."""
     return pd.DataFrame({"env": list(means), "random_mean": [v[0] for v in means.values()],
-                         "random_mean_se": [v[1] for v in means.values()]})
+                         "random_mean_se": [v[1] for v in means.values()], "num_envs": layout[0],
+                         "steps_per_env": layout[1], "updates": layout[2]})
 
 
 def test_bounds_normalisation_and_aggregates():
@@ -214,3 +217,46 @@ def test_best_agent_bound_is_a_final_score_and_must_stand_clear_of_random():
     assert lb.normalisation_bounds(summary, randoms).set_index("env").loc["MetaMaze-misc", "usable_final"]
     # An agent equal to a deterministic random policy is not above it, whatever float rounding says.
     assert not lb.clearly_above(-194.90266393442627 + 3e-14, -194.90266393442627, 3.6e-15)
+
+
+def test_value_agents_pair_with_their_baseline_by_their_name_settings():
+    cells = pd.DataFrame({"agent": ["dqn", "dqn+gamma=0.9", "bootdqn", "bootdqn+gamma=0.9", "ppo-c0.2", "ecppo-c0.2"],
+                          "algo": ["dqn", "dqn", "bootdqn", "bootdqn", "ppo", "ecppo"],
+                          "clip_eps": [math.nan, math.nan, math.nan, math.nan, 0.2, 0.2]})
+    pairs = {x: ref for x, ref, _ in lb.comparisons(cells)}
+    assert pairs == {"bootdqn": "dqn", "bootdqn+gamma=0.9": "dqn+gamma=0.9", "ecppo-c0.2": "ppo-c0.2"}
+
+
+def test_mean_bound_of_each_cells_own_layout():
+    """PPO (64 envs x 128 steps) and a value agent (1 env x 8192 steps) on one task: each is
+    normalised by the random policy's curve measured with its own layout."""
+    values = {}
+    for seed in range(3):
+        values[("ppo-c0.2", "Acrobot-v1", seed)] = [-100.0] * 4
+        values[("bootdqn", "Acrobot-v1", seed)] = [-300.0] * 4
+        values[("dqn", "Acrobot-v1", seed)] = [-50.0] * 4
+    scores = lb.per_seed_scores(curves_frame(values))
+    summary = lb.task_summary(scores)
+    randoms = randoms_frame({"Acrobot-v1": (-500.0, 1.0)})
+    curve = pd.concat([curve_bounds_frame({"Acrobot-v1": (-150.0, 0.5)}, (64, 128, 4)),
+                       curve_bounds_frame({"Acrobot-v1": (-450.0, 0.5)}, (1, 8192, 4))], ignore_index=True)
+    bounds = lb.normalisation_bounds(summary, randoms, curve)
+    row = bounds.iloc[0]
+    assert math.isnan(row["low_mean"])
+    assert row["mean_lows"] == {(64, 128, 4): (-150.0, 0.5), (1, 8192, 4): (-450.0, 0.5)}
+    cells = pd.DataFrame({"agent": ["ppo-c0.2", "bootdqn", "dqn"], "env": "Acrobot-v1", "num_envs": [64, 1, 1],
+                          "steps_per_env": [128, 8192, 8192], "num_updates": 4})
+    matrices = lb.score_matrices(scores, bounds, ["ppo-c0.2", "bootdqn", "dqn"], ["Acrobot-v1"], "mean", cells)
+    np.testing.assert_allclose(matrices["ppo-c0.2"], 0.5)  # (-100 + 150) / (-50 + 150)
+    np.testing.assert_allclose(matrices["bootdqn"], 0.375)  # (-300 + 450) / (-50 + 450)
+    np.testing.assert_allclose(matrices["dqn"], 1.0)
+
+
+def test_leave_out_rule_counts_the_upper_bounds_own_error():
+    # Best agent 1.0 ± 0.6 over seeds, random 0 ± 0.1: 1.0 > 1.96 x 0.1 but not > 1.96 x hypot(0.1, 0.6) = 1.19.
+    assert lb.clearly_above(1.0, 0.0, 0.1)
+    assert not lb.clearly_above(1.0, 0.0, 0.1, 0.6)
+    values = {("ppo-c0.2", "MetaMaze-misc", s): [v] for s, v in enumerate([0.0, 1.0, 2.0])}  # mean 1, se 0.577
+    summary = lb.task_summary(lb.per_seed_scores(curves_frame(values)))
+    bounds = lb.normalisation_bounds(summary, randoms_frame({"MetaMaze-misc": (0.0, 0.1)})).set_index("env")
+    assert not bounds.loc["MetaMaze-misc", "usable_final"]

@@ -151,3 +151,13 @@ def test_concurrent_writers_share_the_database(tmp_path):
         assert conn.execute("SELECT COUNT(*) FROM curves").fetchone()[0] == 3 * 2 * 150
         assert conn.execute("SELECT COUNT(*) FROM jobs WHERE status = 'finished'").fetchone()[0] == 3
         assert sorted(job_ids) == [1, 2, 3]
+
+
+def test_a_cells_updates_count_its_agents_own_steps_per_update():
+    ppo = Cell(parse_agent("ppo-c0.2"), "CartPole-v1", (0,), 10 * UPDATE)
+    assert ppo.num_updates == 10  # 64 envs x 128 steps
+    assert Cell(SweepAgent("ppo-c0.2", "ppo", (("clip_eps", 0.2), ("num_steps", 256))), "CartPole-v1", (0,),
+                10 * UPDATE).num_updates == 5
+    assert Cell(parse_agent("bootdqn"), "CartPole-v1", (0,), 10 * UPDATE).num_updates == 10  # 8192 per iteration
+    small = SweepAgent("bootdqn", "bootdqn", (("iteration_steps", 1024),))
+    assert Cell(small, "CartPole-v1", (0,), 10 * UPDATE).num_updates == 80
