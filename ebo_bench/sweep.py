@@ -156,9 +156,9 @@ def steps_per_update(algo: str, env: str, overrides: tuple[tuple[str, Any], ...]
     """Env steps per seed of one update of ``algo`` on ``env`` with ``overrides``: a value agent's
     ``iteration_steps``, PPO's ``num_envs x num_steps``, from its default configuration there (an
     agent registered without one: PPO's ``STEPS_PER_UPDATE``)."""
-    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+    from ebo_bench.agents import default_config, has_default_config
 
-    if algo not in DEFAULT_CONFIGS:
+    if not has_default_config(algo):
         return STEPS_PER_UPDATE
     config = {**dataclasses.asdict(default_config(algo, env)), **dict(overrides)}
     if "iteration_steps" in config:
