@@ -90,17 +90,22 @@ def _curve_bounds_text(bound: Any) -> str:
     return "; ".join(f"{_pm(m, se)} ({layout_text(n, t)})" for (n, t, _), (m, se) in sorted(bound.mean_lows.items()))
 
 
-def _machine_lines(cells: Any) -> list[str]:
-    """The CPU model and torch CPU capability the runs recorded (none before runs recorded them):
-    exact numbers can differ in their last bits on another CPU."""
+def machine_text(cells: Any) -> str:
+    """The CPU model and torch CPU capability the runs recorded, as a sentence ("" when no run
+    recorded them, as before runs did): exact numbers can differ in their last bits on another CPU."""
     models = sorted(set(cells["cpu_model"]) - {""})
     capabilities = sorted(set(cells["torch_cpu_capability"]) - {""})
     if not models and not capabilities:
-        return [""]
+        return ""
     unrecorded = " (some cells unrecorded)" if "" in set(cells["cpu_model"]) | set(cells["torch_cpu_capability"]) \
         else ""
-    return ["", f"Runs' CPU: {', '.join(models) or 'unrecorded'}; torch CPU capability: "
-                f"{', '.join(capabilities) or 'unrecorded'}{unrecorded}.", ""]
+    return (f"Runs' CPU: {', '.join(models) or 'unrecorded'}; torch CPU capability: "
+            f"{', '.join(capabilities) or 'unrecorded'}{unrecorded}.")
+
+
+def _machine_lines(cells: Any) -> list[str]:
+    text = machine_text(cells)
+    return ["", text, ""] if text else [""]
 
 
 def readme(results: dict[str, Any], figures: bool) -> str:

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ebo_bench.colours import agent_styles, css_colour
+from ebo_bench.leaderboard.markdown import machine_text
 
 SCRIPT = r"""
 const params = new URLSearchParams(location.search);
@@ -146,7 +147,8 @@ def html_page(frames: dict[str, Any], figures: Sequence[str]) -> str:
              "<h1>ebo-bench leaderboard</h1>",
              f'<p class="tier" id="tier">{html.escape(tier)}. Budgets per task (updates x env steps per update, per '
              "seed): " + ", ".join(f"{html.escape(e)} " + " / ".join(f"{u} x {n}" for u, n in budgets[e]) for e in envs)
-             + ". Every number is defined in README.md beside this page.</p>",
+             + ". Every number is defined in README.md beside this page."
+             + (f" {html.escape(machine_text(cells))}" if machine_text(cells) else "") + "</p>",
              f'<p id="colours">Agent colours in every figure: {swatches}</p>']
 
     rows = []

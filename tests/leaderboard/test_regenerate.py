@@ -183,6 +183,7 @@ def test_header_names_the_runs_cpu_where_recorded(tmp_path):
     out = tmp_path / "before"
     generate(db=db, out=out, reps=20, figures=False)
     assert "Runs' CPU" not in (out / "README.md").read_text()  # nothing recorded: no line
+    assert "CPU:" not in (out / "index.html").read_text()
     with ResultsStore(db) as store:  # as a run that records them would (its settings)
         store.conn.execute("UPDATE jobs SET settings = json_set(settings, '$.cpu_model', 'AMD EPYC 7B13', "
                            "'$.torch_cpu_capability', 'AVX2')")
@@ -190,6 +191,7 @@ def test_header_names_the_runs_cpu_where_recorded(tmp_path):
     out = tmp_path / "after"
     generate(db=db, out=out, reps=20, figures=False)
     assert "Runs' CPU: AMD EPYC 7B13; torch CPU capability: AVX2." in (out / "README.md").read_text()
+    assert "Runs&#x27; CPU: AMD EPYC 7B13; torch CPU capability: AVX2." in (out / "index.html").read_text()
     again = tmp_path / "again"
     generate(from_csv=out / "results.csv", out=again, reps=20, figures=False)
     assert digest(again) == digest(out)
