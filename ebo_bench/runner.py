@@ -227,13 +227,17 @@ def check_memory(algo: str, task_id: str, num_seeds: int, overrides: dict[str, A
     than this machine has. A setting the configuration rejects is left for the agent to report in
     its own words, and an agent without a registered default configuration is not estimated."""
     from ebo_bench import memory
-    from ebo_bench.agents import DEFAULT_CONFIGS, default_config
+    from ebo_bench.agents import default_config, has_default_config
 
-    if algo not in DEFAULT_CONFIGS:
+    if not has_default_config(algo):
         return
     try:
         config = default_config(algo, task_id)
-        config = config.replace(**overrides) if hasattr(config, "replace") else dataclasses.replace(config, **overrides)
+        replace = config.replace if hasattr(config, "replace") else lambda **c: dataclasses.replace(config, **c)
+        if "variant" in overrides:  # an agent with variants: that variant's defaults
+            config = default_config(algo, task_id, replace(variant=overrides["variant"]))
+            replace = config.replace if hasattr(config, "replace") else lambda **c: dataclasses.replace(config, **c)
+        config = replace(**overrides)
     except (ValueError, TypeError):
         return
     space = env.single_observation_space

@@ -52,3 +52,29 @@ def test_bad_arguments_are_one_line_before_anything_runs(tmp_path, capsys, argv,
 def test_budget_is_whole_iterations_of_the_episodes():
     assert budget(10, 10_000) == 13 * 8192  # 100,000 steps -> 13 iterations
     assert budget(50, 10_000) == 62 * 8192
+
+
+def test_a_tiny_ladder_records_every_episode_and_scores_it(tmp_path, capsys):
+    """dqn on sizes 4 and 5, two seeds, 60 episodes: each (agent, size) is one job whose every
+    episode is in the database; the analysis scores what was recorded; a rerun trains nothing."""
+    from ebo_bench.deepsea_command import episode_frame
+    from ebo_bench.results import ResultsStore
+
+    argv = ["deepsea", "--algos", "dqn", "--sizes", "4,5", "--seeds", "2", "--episodes", "60",
+            "--db", str(tmp_path / "r.db"), "--out", str(tmp_path / "out")]
+    assert main(argv) == 0
+    with ResultsStore(tmp_path / "r.db") as store:
+        jobs = store.jobs("dqn", "DeepSea-bsuite")
+        frame = episode_frame(store)
+    assert sorted(j["config"]["env_kwargs"]["size"] for j in jobs) == [4, 5]
+    assert all(j["status"] == "finished" for j in jobs)
+    counts = frame.groupby(["size", "seed"]).size()
+    assert counts[(4, 0)] == 8192 // 4 and counts[(5, 1)] == 8192 // 5  # every episode of the one iteration
+    assert set(frame["bad"]) <= {0, 1} and ((frame["return"] < 0.5) == (frame["bad"] == 1)).all()
+    solutions = (tmp_path / "out" / "solutions.csv").read_text().splitlines()
+    assert len(solutions) == 1 + 4  # header + 2 sizes x 2 seeds
+    assert (tmp_path / "out" / "ladder.png").stat().st_size > 0
+    assert "| `dqn` | 4,5 | 4 |" in (tmp_path / "out" / "README.md").read_text()
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert capsys.readouterr().out.count("done before") == 2
