@@ -40,8 +40,9 @@ def layout(agent_config: dict[str, Any]) -> tuple[int, int]:
 
 
 def recorded(job: dict[str, Any], key: str) -> str:
-    """A provenance value the job recorded (as a column, or in its settings or configuration),
-    else ``""`` (jobs trained before runs recorded it)."""
+    """A provenance value the job recorded (its column, e.g. ``cpu_model`` and ``cpu_capability``,
+    torch's CPU capability; or in its settings or configuration), else ``""`` (jobs trained before
+    runs recorded it)."""
     for where in (job, job.get("settings") or {}, job.get("config") or {}):
         if where.get(key) not in (None, ""):
             return str(where[key])
@@ -146,7 +147,7 @@ def load_database(path: str | Path) -> tuple[Any, Any]:
                 "package_version": latest["package_version"], "git_revision": latest["git_revision"],
                 "torch_version": latest["torch_version"], "config_hash": latest["config_hash"],
                 "launcher": launcher, "hardware": machine or "unrecorded", "cpu_model": recorded(latest, "cpu_model"),
-                "torch_cpu_capability": recorded(latest, "torch_cpu_capability"), "wall_time_s": round(wall, 3),
+                "torch_cpu_capability": recorded(latest, "cpu_capability"), "wall_time_s": round(wall, 3),
                 "job_ids": " ".join(map(str, used_jobs)),
             })
     curves = pd.DataFrame(curve_rows, columns=list(CURVE_FIELDS))

@@ -184,9 +184,8 @@ def test_header_names_the_runs_cpu_where_recorded(tmp_path):
     generate(db=db, out=out, reps=20, figures=False)
     assert "Runs' CPU" not in (out / "README.md").read_text()  # nothing recorded: no line
     assert "CPU:" not in (out / "index.html").read_text()
-    with ResultsStore(db) as store:  # as a run that records them would (its settings)
-        store.conn.execute("UPDATE jobs SET settings = json_set(settings, '$.cpu_model', 'AMD EPYC 7B13', "
-                           "'$.torch_cpu_capability', 'AVX2')")
+    with ResultsStore(db) as store:  # as the runner records them (the jobs' columns)
+        store.conn.execute("UPDATE jobs SET cpu_model = 'AMD EPYC 7B13', cpu_capability = 'AVX2'")
         store.conn.commit()
     out = tmp_path / "after"
     generate(db=db, out=out, reps=20, figures=False)
