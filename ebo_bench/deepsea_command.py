@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -105,6 +106,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--db", default="results/deepsea.db", help="results database (default: %(default)s)")
     parser.add_argument("--out", default=None, help="write the analysis (tables, figure) to this folder")
     parser.add_argument("--analyse-only", action="store_true", help="train nothing: analyse what the database holds")
+    parser.add_argument("--set", dest="settings", action="append", metavar="KEY=VALUE", default=[],
+                        help="a setting for every agent, repeatable (as `ebo-bench train --set`)")
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default: 1)")
 
 
@@ -114,15 +117,16 @@ def budget(size: int, episodes: int, steps_per_iteration: int = 8192) -> int:
 
 
 def train_ladder(store: Any, agents: list[Any], sizes: list[int], seeds: list[int], episodes: int,
-                 gymnax_compat: str, threads: int = 1, echo=print) -> None:
+                 gymnax_compat: str, threads: int = 1, settings: dict[str, Any] | None = None, echo=print) -> None:
     """Every (agent, size) job, each resumed, skipped when finished, or started."""
     from ebo_bench.runner import ResumeError, train
 
     for agent in agents:
         for size in sizes:
-            common = dict(overrides=dict(agent.overrides), total_timesteps=budget(size, episodes),
-                          env_kwargs={"size": size}, gymnax_compat=gymnax_compat, threads=threads,
-                          checkpoint_every=1, progress=False, record_episodes=True)
+            common = dict(overrides={**dict(agent.overrides), **(settings or {})},
+                          total_timesteps=budget(size, episodes), env_kwargs={"size": size},
+                          gymnax_compat=gymnax_compat, threads=threads, checkpoint_every=1, progress=False,
+                          record_episodes=True)
             start = time.perf_counter()
             try:
                 result = train(agent.algo, ENV, seeds, store, resume=True, **common)
@@ -134,6 +138,24 @@ def train_ladder(store: Any, agents: list[Any], sizes: list[int], seeds: list[in
             echo(f"{agent.name} size {size}: {result.status} in {time.perf_counter() - start:.0f} s")
             if result.status == "interrupted":
                 raise KeyboardInterrupt
+
+
+def recorded_name(algo: str, overrides: dict[str, Any]) -> str:
+    """The name a DeepSea job of ``algo`` with ``overrides`` is recorded under (as the sweep and the
+    leaderboard name it: every setting that differs from the agent's defaults)."""
+    import dataclasses
+
+    from ebo_bench.agents import changed_settings, default_config, has_default_config
+    from ebo_bench.sweep import job_agent_name
+
+    if not has_default_config(algo):
+        return algo
+    config = default_config(algo, ENV)
+    if "variant" in overrides:
+        config = default_config(algo, ENV, config.replace(variant=overrides["variant"]))
+    config = config.replace(**overrides)
+    return job_agent_name({"algo": algo, "config": {"agent": dataclasses.asdict(config),
+                                                    "changed_settings": changed_settings(algo, ENV, config)}})
 
 
 def episode_frame(store: Any, gymnax_compat: str | None = None) -> Any:
@@ -192,16 +214,28 @@ def markdown(solutions: Any, scores: Any, sizes_asked: list[int], episodes: int)
 
 def run(args: argparse.Namespace) -> int:
     from ebo_bench.results import ResultsStore
+    from ebo_bench.runner import check_settings
+    from ebo_bench.settings import parse_assignments
 
+    try:  # bad settings are one line, before the database exists
+        settings = parse_assignments(args.settings, "--set")
+        if not args.analyse_only:
+            for agent in args.algos:
+                check_settings(agent.algo, ENV, {**dict(agent.overrides), **settings}, {"size": max(args.sizes)},
+                               args.gymnax, budget(max(args.sizes), args.episodes), len(args.seeds))
+    except ValueError as error:
+        print(f"ebo-bench deepsea: error: {error}", file=sys.stderr)
+        return 2
     with ResultsStore(args.db) as store:
         if not args.analyse_only:
             try:
-                train_ladder(store, args.algos, args.sizes, args.seeds, args.episodes, args.gymnax, args.threads)
+                train_ladder(store, args.algos, args.sizes, args.seeds, args.episodes, args.gymnax, args.threads,
+                             settings)
             except KeyboardInterrupt:
                 print("interrupted: rerun the same command to continue")
                 return 130
         frame = episode_frame(store, args.gymnax)
-    names = {agent.name for agent in args.algos}
+    names = {recorded_name(agent.algo, {**dict(agent.overrides), **settings}) for agent in args.algos}
     frame = frame[frame["agent"].isin(names) & frame["size"].isin(args.sizes)]
     if frame.empty:
         print(f"no recorded DeepSea episodes of {sorted(names)} at sizes {args.sizes} in {args.db}")

@@ -55,12 +55,14 @@ def test_budget_is_whole_iterations_of_the_episodes():
 
 
 def test_a_tiny_ladder_records_every_episode_and_scores_it(tmp_path, capsys):
-    """dqn on sizes 4 and 5, two seeds, 60 episodes: each (agent, size) is one job whose every
-    episode is in the database; the analysis scores what was recorded; a rerun trains nothing."""
+    """dqn on sizes 4 and 5, two seeds, 60 episodes (acting only: learning would start after the
+    budget, to keep the test short): each (agent, size) is one job whose every episode is in the
+    database; the analysis scores what was recorded; a rerun trains nothing."""
     from ebo_bench.deepsea_command import episode_frame
     from ebo_bench.results import ResultsStore
 
     argv = ["deepsea", "--algos", "dqn", "--sizes", "4,5", "--seeds", "2", "--episodes", "60",
+            "--set", "learning_starts=100000", "--set", "eval_episodes=1",
             "--db", str(tmp_path / "r.db"), "--out", str(tmp_path / "out")]
     assert main(argv) == 0
     with ResultsStore(tmp_path / "r.db") as store:
@@ -74,7 +76,16 @@ def test_a_tiny_ladder_records_every_episode_and_scores_it(tmp_path, capsys):
     solutions = (tmp_path / "out" / "solutions.csv").read_text().splitlines()
     assert len(solutions) == 1 + 4  # header + 2 sizes x 2 seeds
     assert (tmp_path / "out" / "ladder.png").stat().st_size > 0
-    assert "| `dqn` | 4,5 | 4 |" in (tmp_path / "out" / "README.md").read_text()
+    readme = (tmp_path / "out" / "README.md").read_text()
+    assert "| `dqn+eval_episodes=1+learning_starts=100000` | 4,5 | 4 | 0 |" in readme
     capsys.readouterr()
     assert main(argv) == 0
     assert capsys.readouterr().out.count("done before") == 2
+
+
+def test_a_bad_setting_is_one_line_before_the_database_exists(tmp_path, capsys):
+    assert main(["deepsea", "--algos", "dqn", "--sizes", "4", "--set", "hidden_size=-3",
+                 "--db", str(tmp_path / "r.db")]) == 2
+    err = capsys.readouterr().err
+    assert "hidden_size must be a positive integer, got -3" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r.db").exists()

@@ -46,10 +46,11 @@ from ebo_bench.deep.optim import OPTIMIZER_NAMES, clip_grad_norm_per_seed_, make
 from ebo_bench.deep.replay import Replay, TransitionNoise
 from ebo_bench.deep.targets import COUPLINGS, SELECTIONS, TargetRule
 from ebo_bench.episodes import EpisodeStats
+from ebo_bench.presets import STEPS_PER_UPDATE
 from ebo_bench.seeding import ENV_SEED_STRIDE, env_seeds, stream_seed, torch_generators
 from ebo_bench.settings import coerce
 
-ITERATION_STEPS = 64 * 128  # env steps per seed per iteration: PPO's update, the paper's x-axis unit
+ITERATION_STEPS = STEPS_PER_UPDATE  # env steps per seed per iteration: PPO's update, the paper's x-axis unit
 
 
 @dataclasses.dataclass(frozen=True)

@@ -298,7 +298,7 @@ def test_laplace_squared_gradients_match_per_sample_autograd():
     laplace.fisher = [torch.zeros_like(f) for f in laplace.fisher]
     laplace.prior_precision = [torch.zeros_like(f) for f in laplace.prior_precision]
     laplace.adaptive_sigma, laplace.target_sigma, laplace.fisher_lr = False, 1.0, 0.0
-    laplace.update(critic, obs, samples_seen=1)
+    laplace.update(obs, samples_seen=1)
     expected = [torch.zeros_like(p) for p in critic.layers()]
     for i in range(6):
         value = critic(obs[:, i:i + 1])[0, 0, 0, 0]
