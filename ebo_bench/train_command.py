@@ -141,8 +141,11 @@ def run(args: argparse.Namespace) -> int:
     done = f"{result.updates_done}/{result.num_updates} updates"
     print(f"job {result.job_id} ({args.algo} on {args.env}, {len(result.seeds)} seeds): {result.status}, {done}, "
           f"{result.wall_time_s:.1f} s, {result.env_steps_per_second:,.0f} env-steps/s, db {args.db}")
-    print(f"paper metric over seeds: final {_mean_sem(result.final_metric)}, "
-          f"mean over training {_mean_sem(result.mean_metric)}")
+    if result.updates_done:
+        print(f"paper metric over seeds: final {_mean_sem(result.final_metric)}, "
+              f"mean over training {_mean_sem(result.mean_metric)}")
+    else:  # nothing recorded (stopped or diverged in its first update): there is no metric to average
+        print("paper metric: none, no update was recorded")
     if result.status == "diverged":
         print(f"ebo-bench train: job {result.job_id} diverged, recorded as diverged (not resumable, never ranked): "
               f"{result.diverged_reason}", file=sys.stderr)

@@ -163,3 +163,12 @@ def test_resume_from_a_checkpoint_that_is_not_checkpoint_bytes_names_the_job_bef
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert f"job {job_id} of ppo on CartPole-v1" in err and "Start the job over" in err
     assert ("more than this machine" if state.startswith("NULL-free") else "is not a checkpoint") in err
+
+
+def test_a_job_that_stops_with_no_update_recorded_prints_no_nan(tmp_path, capsys):
+    """Diverged in its first update, a job has no curve: it says so instead of `final nan +- nan`."""
+    code = cli.main([*TRAIN[:2], "2", "--total-steps", "8192", "--no-progress", "--set", "learning_rate=1e8",
+                     "--db", str(tmp_path / "db")])
+    out = capsys.readouterr().out
+    assert code == 1, out
+    assert "0/1 updates" in out and "no update was recorded" in out and "nan" not in out.lower(), out
