@@ -37,6 +37,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
+import socket
 import sqlite3
 import time
 from collections.abc import Iterator, Sequence
@@ -49,7 +51,8 @@ DEFAULT_PATH = Path("results") / "ebo_bench.db"
 APPLICATION_ID = 0x45424F42  # "EBOB"
 # 2: jobs.diverged_update, jobs.diverged_reason and the status diverged; 3: the value-based agents'
 # curve columns (td_loss, q_mean, epsilon, eval_return, gradient_updates); 4: jobs' and runs'
-# cpu_model, cpu_capability and numerics (what a curve's last bits depend on)
+# cpu_model, cpu_capability and numerics (what a curve's last bits depend on), jobs.owner (the lock of
+# a running job)
 SCHEMA_VERSION = 4
 PLATFORM_COLUMNS = ("cpu_model", "cpu_capability", "numerics")
 VALUE_COLUMNS = (("td_loss", "REAL"), ("q_mean", "REAL"), ("epsilon", "REAL"), ("eval_return", "REAL"),
@@ -83,6 +86,7 @@ CREATE TABLE jobs (
     cpu_model TEXT,                 -- e.g. AMD EPYC (/proc/cpuinfo)
     cpu_capability TEXT,            -- torch.backends.cpu.get_cpu_capability(): AVX2, AVX512, ...
     numerics TEXT,                  -- JSON: mode (native | reproducible), mkl_branch, numpy_simd
+    owner TEXT,                     -- JSON: host, pid, start of the process training a running job
     started_at REAL NOT NULL,       -- unix time
     ended_at REAL,
     diverged_update INTEGER,        -- 0-based update whose loss or metric was not finite
@@ -146,6 +150,53 @@ CREATE INDEX runs_by_task ON runs (env, algo, seed);
 
 class ResultsStoreError(Exception):
     """The database cannot be used: not SQLite, another program's, newer schema, corrupt."""
+
+
+class JobBusy(ResultsStoreError):
+    """Job ``job_id`` is ``running`` in another process that is alive (``owner``: host, pid, start)."""
+
+    def __init__(self, job_id: int, owner: dict[str, Any]):
+        self.job_id, self.owner = job_id, owner
+        where = "" if owner.get("host") == socket.gethostname() else f" on host {owner.get('host')}"
+        super().__init__(f"job {job_id} is being trained by process {owner.get('pid')}{where}")
+
+
+def process_identity(pid: int | None = None) -> dict[str, Any]:
+    """``{"host", "pid", "start"}`` of process ``pid`` (default: this one); ``start`` is its start
+    time in clock ticks since boot (Linux), so that a pid reused by another process is not taken
+    for the one that locked a job."""
+    pid = os.getpid() if pid is None else int(pid)
+    return {"host": socket.gethostname(), "pid": pid, "start": _start_ticks(pid)}
+
+
+def process_alive(owner: dict[str, Any]) -> bool:
+    """Whether the process ``owner`` names still runs. One on another host cannot be checked from
+    here and counts as alive (a lock is released only when it is known to be stale)."""
+    if owner.get("host") != socket.gethostname():
+        return True
+    pid = owner.get("pid")
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    start = _start_ticks(pid)
+    if start is not None or owner.get("start") is not None:
+        return start is not None and start == owner.get("start")
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _start_ticks(pid: int) -> int | None:
+    """Field 22 of ``/proc/<pid>/stat`` (start time), or None (no such process, not Linux, a zombie)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat.rsplit(")", 1)[1].split()
+    return None if fields[0] == "Z" else int(fields[19])
 
 
 class CheckpointRefused(ResultsStoreError):
@@ -304,11 +355,11 @@ class ResultsStore:
         with self._sql("write to"), self.conn:
             cursor = self.conn.execute(
                 "INSERT INTO jobs (algo, env, seeds, config, config_hash, settings, num_updates, status, "
-                "package_version, git_revision, torch_version, cpu_model, cpu_capability, numerics, started_at) "
-                "VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                "package_version, git_revision, torch_version, cpu_model, cpu_capability, numerics, owner, "
+                "started_at) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                 (algo, env, json.dumps(list(seeds)), config_json, config_hash, json.dumps(settings, sort_keys=True),
                  num_updates, "running", provenance.get("package_version"), provenance.get("git_revision"),
-                 provenance.get("torch_version"), *machine, now),
+                 provenance.get("torch_version"), *machine, json.dumps(process_identity()), now),
             )
             job_id = int(cursor.lastrowid)
             run_ids = []
@@ -358,16 +409,26 @@ class ResultsStore:
             raise ValueError("a diverged job needs its diverged_update, and only a diverged job has one")
         now = time.time()
         with self._sql("write to"), self.conn:
-            self.conn.execute("UPDATE jobs SET status = ?, ended_at = ?, diverged_update = ?, diverged_reason = ? "
-                              "WHERE job_id = ?", (status, now, diverged_update, diverged_reason, job_id))
+            self.conn.execute("UPDATE jobs SET status = ?, ended_at = ?, diverged_update = ?, diverged_reason = ?, "
+                              "owner = NULL WHERE job_id = ?", (status, now, diverged_update, diverged_reason, job_id))
             self.conn.execute("UPDATE runs SET status = ?, ended_at = ? WHERE job_id = ?", (status, now, job_id))
             if status in ("finished", "diverged"):
                 self.conn.execute("DELETE FROM checkpoints WHERE job_id = ?", (job_id,))
 
     def reopen_job(self, job_id: int, updates_done: int) -> None:
         """Continue job ``job_id`` from ``updates_done`` updates: curve rows past it are dropped
-        (they are recomputed identically) and the job is ``running`` again."""
+        (they are recomputed identically) and the job is ``running`` again, owned by this process.
+        A job ``running`` in another live process is locked: ``JobBusy``, nothing changed. The
+        lock of a process that is gone (killed, crashed: its job stayed ``running``) is stale and
+        taken over. Check and claim are one immediate transaction, so of two processes resuming
+        the same job at once exactly one gets it."""
         with self._sql("write to"), self.conn:
+            self.conn.execute("BEGIN IMMEDIATE")
+            row = self.conn.execute("SELECT status, owner FROM jobs WHERE job_id = ?", (job_id,)).fetchone()
+            if row is not None and row[0] == "running":
+                owner = json.loads(row[1]) if row[1] else None
+                if owner is not None and owner != process_identity() and process_alive(owner):
+                    raise JobBusy(job_id, owner)
             self.conn.execute(
                 "DELETE FROM curves WHERE update_index >= ? AND run_id IN (SELECT run_id FROM runs WHERE job_id = ?)",
                 (updates_done, job_id),
@@ -377,6 +438,7 @@ class ResultsStore:
                     f"UPDATE {table} SET status = 'running', ended_at = NULL, updates_done = ? WHERE job_id = ?",
                     (updates_done, job_id),
                 )
+            self.conn.execute("UPDATE jobs SET owner = ? WHERE job_id = ?", (json.dumps(process_identity()), job_id))
 
     # ---- reading --------------------------------------------------------------------------
 
@@ -456,9 +518,11 @@ def _migrate(conn: sqlite3.Connection, version: int) -> None:
         for name, kind in VALUE_COLUMNS:
             conn.execute(f"ALTER TABLE curves ADD COLUMN {name} {kind}")
     if version < 4:  # older jobs' machines were not recorded: their columns stay NULL
-        for table in ("jobs", "runs"):
-            for name in PLATFORM_COLUMNS:
-                conn.execute(f"ALTER TABLE {table} ADD COLUMN {name} TEXT")
+        for table, names in (("jobs", (*PLATFORM_COLUMNS, "owner")), ("runs", PLATFORM_COLUMNS)):
+            present = {row[1] for row in conn.execute(f"PRAGMA table_info({table})")}
+            for name in names:  # owner NULL: an older running job is not locked
+                if name not in present:
+                    conn.execute(f"ALTER TABLE {table} ADD COLUMN {name} TEXT")
     conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
 
@@ -495,8 +559,9 @@ def _job_dict(row: sqlite3.Row) -> dict[str, Any]:
     job = dict(row)
     for key in ("seeds", "config", "settings"):
         job[key] = json.loads(job[key])
-    if job.get("numerics"):
-        job["numerics"] = json.loads(job["numerics"])
+    for key in ("numerics", "owner"):
+        if job.get(key):
+            job[key] = json.loads(job[key])
     return job
 
 

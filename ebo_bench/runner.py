@@ -61,6 +61,11 @@ class ResumeError(Exception):
     that cannot be read (nothing was run)."""
 
 
+class JobLockedError(ResumeError):
+    """The job to resume is being trained by another live process: resuming it too would train it
+    twice into one curve (nothing was run)."""
+
+
 class DivergedError(Exception):
     """Training of ``seed`` (an int, or a list of the seeds concerned) diverged at update
     ``update`` (0-based): ``what`` says which value stopped being finite. Agents may raise it
@@ -256,6 +261,11 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
             f"job {job['job_id']} of {algo} on {env} with seeds {_seed_text(seeds)} diverged at update "
             f"{job.get('diverged_update')} ({job.get('diverged_reason')}); resuming would diverge again. "
             "Change its settings (e.g. a smaller learning rate) and run without --resume.")
+    from ebo_bench.results import JobBusy, process_alive, process_identity
+
+    owner = job.get("owner")
+    if job["status"] == "running" and owner and owner != process_identity() and process_alive(owner):
+        raise _locked(JobBusy(job["job_id"], owner), algo, env, store)
     recorded = {k: job["settings"].get(k) for k in ("device", "torch_threads")}
     wanted = {k: settings[k] for k in ("device", "torch_threads")}
     if recorded != wanted:
@@ -286,8 +296,19 @@ def _resume(store: ResultsStore, agent: Agent, algo: str, env: str, seeds: list[
                 f"job {job['job_id']} of {algo} on {env} in {store.path}: its checkpoint after {updates_done} "
                 f"updates cannot be restored: {what}. Nothing was run. Start the job over by running the same "
                 "command without --resume (a new job; the unreadable one stays as it is).") from None
-    store.reopen_job(job["job_id"], updates_done)
+    try:
+        store.reopen_job(job["job_id"], updates_done)  # the lock, checked and taken in one transaction
+    except JobBusy as busy:
+        raise _locked(busy, algo, env, store) from None
     return job["job_id"], store.run_ids(job["job_id"])
+
+
+def _locked(busy: Any, algo: str, env: str, store: ResultsStore) -> JobLockedError:
+    pid = busy.owner.get("pid")
+    return JobLockedError(
+        f"{busy} ({algo} on {env} in {store.path}): it is locked while that process trains it, and a second "
+        f"--resume would train it twice. Wait for it to finish, or stop it (Ctrl-C there, or kill {pid}) and "
+        "resume then; a lock whose process is gone is released by the next --resume")
 
 
 def _loop(agent: Agent, store: ResultsStore, job_id: int, run_ids: list[int], seeds: list[int],

@@ -273,13 +273,15 @@ class CellOutcome:
 
 def _train_cell(cell: Cell, store: Any, resume: bool, threads: int, device: str,
                 on_update: Callable | None) -> Any:
-    from ebo_bench.runner import ResumeError, train
+    from ebo_bench.runner import JobLockedError, ResumeError, train
 
     kwargs = dict(overrides=cell.agent.settings, total_timesteps=cell.total_timesteps, device=device,
                   threads=threads, progress=False, on_update=on_update)
     if resume:
         try:
             return train(cell.agent.algo, cell.env, list(cell.seeds), store, resume=True, **kwargs)
+        except JobLockedError:
+            raise  # another process trains this cell: a second copy of it would be wasted work
         except ResumeError:
             pass  # e.g. the agent's code changed its configuration since: start afresh
     return train(cell.agent.algo, cell.env, list(cell.seeds), store, **kwargs)
@@ -384,6 +386,10 @@ def run_detached_cell(index: int, cell: Cell, prior: dict[str, Any] | None, thre
         with tempfile.TemporaryDirectory() as scratch, open_store(Path(scratch) / "cell.db") as store:
             if prior is not None:
                 import_job(store, prior, keep_ids=True)
+                # The scratch copy is this task's alone: a lock recorded on the driver's machine
+                # cannot be checked from this node and would keep the cell from resuming.
+                with store.conn:
+                    store.conn.execute("UPDATE jobs SET owner = NULL")
             result = _train_cell(cell, store, prior is not None, threads, device, None)
             rows = export_job(store, result.job_id)
         rows["hardware"] = hardware()

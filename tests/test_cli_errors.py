@@ -172,3 +172,49 @@ def test_a_job_that_stops_with_no_update_recorded_prints_no_nan(tmp_path, capsys
     out = capsys.readouterr().out
     assert code == 1, out
     assert "0/1 updates" in out and "no update was recorded" in out and "nan" not in out.lower(), out
+
+
+def test_a_job_being_trained_is_locked_against_a_second_resume_and_a_dead_owners_lock_is_released(
+        tmp_path, capsys):
+    """A job `running` in another live process is not taken over by `--resume` (it would be trained
+    twice into one curve); once that process is gone its lock is stale, and `--resume` continues."""
+    import json
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+
+    from ebo_bench.results import process_identity
+
+    db = tmp_path / "db"
+    resume = ["train", "--seeds", "1", "--total-steps", "16384", "--checkpoint-every", "1", "--no-progress",
+              "--db", str(db), "--resume"]
+    with ResultsStore(db) as store:
+        with pytest.raises(RuntimeError):
+            def crash(update, metrics):
+                raise RuntimeError("crash")
+            train("ppo", "CartPole-v1", [0], store, total_timesteps=16384, checkpoint_every=1, progress=False,
+                  on_update=lambda u, m: crash(u, m) if u == 1 else None)
+        job_id = store.jobs()[0]["job_id"]
+    # Another process "trains" it: a live child holds the lock, as a `train` that runs would.
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"],
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        conn = sqlite3.connect(db)
+        with conn:
+            conn.execute("UPDATE jobs SET status = 'running', owner = ?", (json.dumps(process_identity(other.pid)),))
+        conn.close()
+        code, err = run_cli(resume, capsys)
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"job {job_id} is being trained by process {other.pid}" in err and "locked" in err
+        with ResultsStore(db) as store:
+            job = store.job(job_id)
+            assert job["status"] == "running" and job["owner"]["pid"] == other.pid and job["updates_done"] == 2
+    finally:
+        other.kill()
+        other.wait()
+    code, err = run_cli(resume, capsys)  # its owner is gone: the stale lock is released
+    assert code == 0, err
+    with ResultsStore(db) as store:
+        job = store.job(job_id)
+        assert job["status"] == "finished" and job["owner"] is None and len(store.jobs()) == 1

@@ -113,6 +113,10 @@ def test_a_version_1_database_is_upgraded_on_write_and_left_alone_on_read(tmp_pa
         store.conn.execute("ALTER TABLE jobs DROP COLUMN diverged_reason")
         for name, _ in VALUE_COLUMNS:
             store.conn.execute(f"ALTER TABLE curves DROP COLUMN {name}")
+        for table, names in (("jobs", ("cpu_model", "cpu_capability", "numerics", "owner")),
+                             ("runs", ("cpu_model", "cpu_capability", "numerics"))):
+            for name in names:
+                store.conn.execute(f"ALTER TABLE {table} DROP COLUMN {name}")
         store.conn.execute("PRAGMA user_version = 1")
         store.conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
     content = path.read_bytes()
@@ -120,8 +124,8 @@ def test_a_version_1_database_is_upgraded_on_write_and_left_alone_on_read(tmp_pa
         assert store.jobs()[0]["status"] == "finished" and "diverged_update" not in store.jobs()[0]
     assert path.read_bytes() == content
     with ResultsStore(path) as store:
-        assert store.conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 3
-        assert store.jobs()[0]["diverged_update"] is None
+        assert store.conn.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 4
+        assert store.jobs()[0]["diverged_update"] is None and store.jobs()[0]["cpu_model"] is None
         assert store.curve(store.run_ids(store.jobs()[0]["job_id"])[0])[0]["td_loss"] is None
 
 

@@ -109,13 +109,14 @@ def _cpuinfo_model() -> str:
     return platform.processor() or platform.machine()
 
 
-def test_a_schema_3_database_gains_the_machine_columns(tmp_path):
+def test_a_schema_3_database_gains_the_machine_and_lock_columns(tmp_path):
     path = tmp_path / "db"
     ResultsStore(path).close()
     conn = sqlite3.connect(path)  # back to version 3: the machine columns dropped
     for table in ("jobs", "runs"):
         for column in ("cpu_model", "cpu_capability", "numerics"):
             conn.execute(f"ALTER TABLE {table} DROP COLUMN {column}")
+    conn.execute("ALTER TABLE jobs DROP COLUMN owner")
     conn.execute("PRAGMA user_version = 3")
     conn.close()
     with ResultsStore(path) as store:
