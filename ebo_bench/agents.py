@@ -35,6 +35,7 @@ AGENTS: dict[str, AgentEntry | str] = {
     "langevin-dqn": AgentEntry("algorithms.langevin_dqn:langevin_dqn", "algorithms.langevin_dqn:default_config"),
     "lmcdqn": AgentEntry("algorithms.lmcdqn:lmcdqn", "algorithms.lmcdqn:default_config"),
     "eve": AgentEntry("algorithms.eve:eve", "algorithms.eve:default_config"),
+    "bdqn": AgentEntry("algorithms.bdqn:bdqn", "algorithms.bdqn:default_config"),
 }
 
 

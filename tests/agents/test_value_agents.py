@@ -17,10 +17,12 @@ from envs.registry import task_path
 PPO_TINY = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2, "total_timesteps": 8 * 16 * 2}
 VALUE_TINY = {"total_timesteps": 128, "iteration_steps": 64, "learning_starts": 16, "batch_size": 8,
               "replay_capacity": 64, "eval_episodes": 1, "hidden_size": 16, "num_envs": 2}
+# Settings an agent needs beside VALUE_TINY's small replay (bdqn's refit set must fit in it).
+AGENT_TINY = {"bdqn": {"refit_size": 48, "target_period": 4, "refit_every_syncs": 2}}
 
 
 def tiny(name: str) -> dict:
-    return dict(PPO_TINY if "ppo" in name else VALUE_TINY)
+    return dict(PPO_TINY) if "ppo" in name else {**VALUE_TINY, **AGENT_TINY.get(name, {})}
 
 
 def env_factory(task: str = "CartPole-v1", gymnax_compat: str = "0.0.x", **params):
