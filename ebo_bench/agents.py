@@ -36,6 +36,7 @@ AGENTS: dict[str, AgentEntry | str] = {
     "lmcdqn": AgentEntry("algorithms.lmcdqn:lmcdqn", "algorithms.lmcdqn:default_config"),
     "eve": AgentEntry("algorithms.eve:eve", "algorithms.eve:default_config"),
     "bdqn": AgentEntry("algorithms.bdqn:bdqn", "algorithms.bdqn:default_config"),
+    "smc-dqn": AgentEntry("algorithms.smc_dqn:smc_dqn", "algorithms.smc_dqn:default_config"),
 }
 
 

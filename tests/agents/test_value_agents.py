@@ -18,7 +18,10 @@ PPO_TINY = {"num_envs": 8, "num_steps": 16, "num_minibatches": 2, "total_timeste
 VALUE_TINY = {"total_timesteps": 128, "iteration_steps": 64, "learning_starts": 16, "batch_size": 8,
               "replay_capacity": 64, "eval_episodes": 1, "hidden_size": 16, "num_envs": 2}
 # Settings an agent needs beside VALUE_TINY's small replay (bdqn's refit set must fit in it).
-AGENT_TINY = {"bdqn": {"refit_size": 48, "target_period": 4, "refit_every_syncs": 2}}
+# smc-dqn: a stage of 8 updates with 4 reweights, tempered enough that a tiny run resamples.
+AGENT_TINY = {"bdqn": {"refit_size": 48, "target_period": 4, "refit_every_syncs": 2},
+              "smc-dqn": {"ensemble_size": 3, "target_period": 8, "reweight_every": 2, "tempering": 1.0,
+                          "mask_prob": 0.5}}
 
 
 def tiny(name: str) -> dict:
