@@ -71,13 +71,18 @@ def blr_posterior(features: Tensor, actions: Tensor, targets: Tensor, num_action
     ``ok`` [S, A]: False where ``A_a`` or ``Sigma_a`` could not be factorised (non-finite
     features or targets, or rounding), where the other outputs are not to be used.
     """
-    phi = features.to(torch.float64)
-    precision, moment = blr_statistics(phi, actions, targets.to(torch.float64), num_actions)
+    phi, y = features.to(torch.float64), targets.to(torch.float64)
+    # A non-finite transition fails its own action only: zeroed here (the one-hot einsum would
+    # spread inf * 0 = NaN to every action), and that action keeps its old posterior.
+    bad = ~(torch.isfinite(phi).all(-1) & torch.isfinite(y))  # [S, n]
+    spoiled = (nn.functional.one_hot(actions, num_actions).bool() & bad[..., None]).any(1)  # [S, A]
+    phi, y = phi.masked_fill(bad[..., None], 0.0), y.masked_fill(bad, 0.0)
+    precision, moment = blr_statistics(phi, actions, y, num_actions)
     d = phi.shape[-1]
     eye = torch.eye(d, dtype=torch.float64, device=phi.device)
     A = precision / noise_var + eye / prior_var
-    finite = torch.isfinite(A).all(-1).all(-1) & torch.isfinite(moment).all(-1)
-    # Factorise only finite matrices (zeros elsewhere): LAPACK on NaN is undefined, not an error.
+    finite = ~spoiled & torch.isfinite(A).all(-1).all(-1) & torch.isfinite(moment).all(-1)
+    # Factorise only finite matrices (the identity elsewhere): LAPACK on NaN is undefined, not an error.
     A = torch.where(finite[..., None, None], A, eye)
     chol_A, info_A = torch.linalg.cholesky_ex(A)
     mean = torch.cholesky_solve((moment / noise_var).unsqueeze(-1), chol_A).squeeze(-1)
