@@ -26,6 +26,13 @@ particles are BootDQN's fits, the weights the tempered likelihood correction); `
 priors and the init. Degenerate cases (tests): tempering 0 is BootDQN with randomized priors,
 number for number; K = 1 is the point agent (DQN), number for number.
 
+Which EBO this is (``tests/agents/test_bdqn_smc.py``, on the appendix B.1 MDP): were each move
+an exact perturbed refit ``Q_k = B Q_k^- + eps_k``, ``eps ~ N(0, Sigma_eps)``, the increment of n
+transitions per action would be ``-tau n |eps_k|^2 / (2 sigma^2)``, and a stage that resamples
+is the EBO with the narrower noise ``N(0, (Sigma_eps^-1 + tau n / sigma^2 I)^-1)``: the tempering
+shrinks ``eps_D``. A stage whose ESS stays above the threshold drops its weights at the sync, so
+with a threshold below 1 the law lies between that fixed point and BootDQN's.
+
 Choices [ours]:
 
 * The increment is the likelihood of the new data at the particles' current parameters, each with
@@ -54,7 +61,8 @@ particle, batch 128, replay 10k, 128 transitions first, one update per env step,
 noise, epsilon 0), with the spec's K = 10, beta = 3, tau = 0.1, ESS threshold 1/2, sigma 1, and
 bsuite TF's mask probability 0.5 (above).
 MinAtar: ``bootdqn``'s MinAtar settings (the MinAtar DQN's network, RMSprop, replay, 5,000 random
-steps, target every 1,000 updates) with beta = 3, masks 0.5 and R = 100.
+steps, target every 1,000 updates, its Huber loss for the move; the weights' likelihood stays
+Gaussian) with beta = 3, masks 0.5 and R = 100.
 """
 
 from __future__ import annotations
