@@ -205,9 +205,10 @@ def test_bdqn_refit_regresses_online_features_on_max_mean_targets():
     torch.testing.assert_close(agent.target.mean, agent.online.mean)  # mu^- is mu after a refit
 
 
-def test_bdqn_thompson_heads_per_episode_and_every_step():
-    for mode in ("episode", "every_step"):
-        agent = make_agent("bdqn", env_factory(), [0, 1], {**tiny("bdqn"), "num_envs": 4, "ts_mode": mode})
+def test_bdqn_thompson_heads_per_episode_every_step_and_period():
+    for mode in ("episode", "every_step", "period"):
+        agent = make_agent("bdqn", env_factory(), [0, 1], {**tiny("bdqn"), "num_envs": 4, "ts_mode": mode,
+                                                           "ts_period": 8})
         heads, dones = [], []
         real_step, real_values = agent.env.step, agent.acting_values
 
@@ -227,8 +228,10 @@ def test_bdqn_thompson_heads_per_episode_and_every_step():
         ended = np.array(dones[:-1])
         if mode == "episode":
             assert ended.any() and changed.any() and not (changed & ~ended).any()
-        else:
+        elif mode == "every_step":
             assert changed.all()  # a fresh head for every env at every step: the official code's behaviour
+        else:  # 4 env steps per seed per vector step: every env redraws when 8 more have passed
+            assert changed[1::2].all() and not changed[0::2].any()
 
 
 @pytest.mark.parametrize("setting, message", [

@@ -1,7 +1,8 @@
 """Value-based training speed: total env-steps/s over 20 seeds of ``dqn`` and ``bootdqn`` (K = 10)
 on CartPole-v1 at their default training frequency (one gradient update per env step, bsuite's),
 and Stable-Baselines3's DQN (one seed) with the same network, batch, buffer and training
-frequency in the same run, when SB3 is installed.
+frequency in the same run, when SB3 is installed; ``bdqn`` and ``smc-dqn`` beside ``bootdqn`` at 5
+and 20 seeds (``us_per_env_step`` in the extra info).
 
     python -m pytest tests/benchmarks/test_value_speed.py --benchmark-only -s
 
@@ -51,6 +52,30 @@ def test_value_agent_throughput(benchmark, request, algo):
     benchmark.pedantic(iteration, rounds=3, iterations=1)
     RATES[algo] = VECTOR_STEPS * SEEDS / benchmark.stats.stats.median
     benchmark.extra_info["cpu_env_steps_per_s"] = VECTOR_STEPS * SEEDS / sorted(cpu)[len(cpu) // 2]
+
+
+@pytest.mark.parametrize("seeds", [5, 20])
+@pytest.mark.parametrize("algo", ["bootdqn", "bdqn", "smc-dqn"])
+def test_bayesian_value_agent_cost(benchmark, algo, seeds):
+    """Cost per env step of the last-layer (``bdqn``) and particle (``smc-dqn``) agents beside
+    ``bootdqn`` (K = 10 each) at 5 and 20 seeds, at their own defaults (bdqn: one update per step on
+    a [64, 64] torso, a BLR refit every 10 syncs of 500 updates; smc-dqn: bootdqn's network with a
+    reweight every 10 updates and a sync every 100), the replay filled first."""
+    settings = {"total_timesteps": 10**6, "iteration_steps": VECTOR_STEPS, "eval_episodes": 0}
+    if algo == "bootdqn":
+        settings["ensemble_size"] = 10
+    agent = make_agent(algo, cartpole, list(range(seeds)), settings)
+    agent.run_iteration()  # untimed: past learning_starts (and bdqn's first refit)
+    benchmark.group = f"value-based training, CartPole-v1, {seeds} seeds"
+    benchmark.extra_info.update(kind="value_training", algo=algo, env="CartPole-v1", seeds=seeds,
+                                env_steps_per_call=VECTOR_STEPS * seeds, threads=torch.get_num_threads())
+
+    def iteration():
+        agent.run_iteration()
+        agent.finish_iteration()
+
+    benchmark.pedantic(iteration, rounds=3, iterations=1)
+    benchmark.extra_info["us_per_env_step"] = benchmark.stats.stats.median / (VECTOR_STEPS * seeds) * 1e6
 
 
 def test_stable_baselines3_dqn_one_seed(benchmark):
