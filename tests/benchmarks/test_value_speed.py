@@ -75,7 +75,8 @@ def test_bayesian_value_agent_cost(benchmark, algo, seeds):
         agent.finish_iteration()
 
     benchmark.pedantic(iteration, rounds=3, iterations=1)
-    benchmark.extra_info["us_per_env_step"] = benchmark.stats.stats.median / (VECTOR_STEPS * seeds) * 1e6
+    if benchmark.stats is not None:  # None under --benchmark-disable (a check that it runs)
+        benchmark.extra_info["us_per_env_step"] = benchmark.stats.stats.median / (VECTOR_STEPS * seeds) * 1e6
 
 
 def test_stable_baselines3_dqn_one_seed(benchmark):
