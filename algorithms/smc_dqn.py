@@ -54,6 +54,11 @@ Choices [ours]:
   slot holding a copy of it; where it did not survive, the env acts on the slot's new particle.
 * Where a seed's weights are all equal the acting draw is BootDQN's ``floor(u K)`` and evaluation
   the plain mean (bit-identical to it, rather than an inverse CDF over sums of 1/K).
+* sigma = 1 (EVE's return sigma; the spec gives none). Measured on DeepSea size 10 (Gymnax 1.0.1,
+  2 seeds, 16,384 steps): at sigma = 1 the weights barely move (ESS >= 9.96 of 10, no resampling)
+  and it solves the task as ``bootdqn`` does; at sigma = 0.05 it resamples 3-5 times in the first
+  8,192 steps (ESS down to 1.0), the particles whose priors make them optimistic fit the
+  reward-free data worst and are the ones dropped, and it no longer reaches the treasure.
 * No Langevin noise in the move (the spec's option, not built).
 
 Defaults: bsuite's JAX ``boot_dqn`` for the rest (MLP [50, 50] members and priors, Adam 1e-3 per
