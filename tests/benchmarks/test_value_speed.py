@@ -2,7 +2,7 @@
 (``bootdqn`` with K = 10; ``langevin-dqn`` in both variants; the point variant takes 10 gradient
 updates per env step) on CartPole-v1 over 1, 5 and 20 seeds, and Stable-Baselines3's DQN (one
 seed) with the same network, batch, buffer and training frequency in the same run, when SB3 is
-installed.
+installed; ``bdqn`` and ``smc-dqn`` (K = 10) beside them (``us_per_env_step`` in the extra info).
 
     python -m pytest tests/benchmarks/test_value_speed.py --benchmark-only -s
 
@@ -25,7 +25,7 @@ from envs.registry import task_path
 SEEDS = 20
 VECTOR_STEPS = 1024
 AGENTS = [("dqn", {}), ("bootdqn", {"ensemble_size": 10}), ("langevin-dqn", {}),
-          ("langevin-dqn", {"variant": "point"}), ("lmcdqn", {}), ("eve", {})]
+          ("langevin-dqn", {"variant": "point"}), ("lmcdqn", {}), ("eve", {}), ("bdqn", {}), ("smc-dqn", {})]
 RATES: dict[str, float] = {}
 
 
@@ -35,7 +35,7 @@ def cartpole(n: int) -> TaskVectorEnv:
 
 @pytest.mark.parametrize("seeds", [1, 5, SEEDS])
 @pytest.mark.parametrize(("algo", "overrides"), AGENTS, ids=["dqn", "bootdqn", "langevin-dqn", "langevin-dqn-point",
-                                                             "lmcdqn", "eve"])
+                                                             "lmcdqn", "eve", "bdqn", "smc-dqn"])
 def test_value_agent_throughput(benchmark, request, algo, overrides, seeds):
     settings = {"total_timesteps": 10**6, "iteration_steps": VECTOR_STEPS, "eval_episodes": 0, **overrides}
     agent = make_agent(algo, cartpole, list(range(seeds)), settings)
@@ -56,9 +56,11 @@ def test_value_agent_throughput(benchmark, request, algo, overrides, seeds):
         cpu.append(time.process_time() - start)
 
     benchmark.pedantic(iteration, rounds=3, iterations=1)
-    if seeds == SEEDS and not overrides.get("variant"):
+    if benchmark.stats is not None and seeds == SEEDS and not overrides.get("variant"):
         RATES[algo] = VECTOR_STEPS * seeds / benchmark.stats.stats.median
     benchmark.extra_info["cpu_env_steps_per_s"] = VECTOR_STEPS * seeds / sorted(cpu)[len(cpu) // 2]
+    if benchmark.stats is not None:  # None under --benchmark-disable (a check that it runs)
+        benchmark.extra_info["us_per_env_step"] = benchmark.stats.stats.median / (VECTOR_STEPS * seeds) * 1e6
 
 
 def test_stable_baselines3_dqn_one_seed(benchmark):
