@@ -118,7 +118,7 @@ def _value_text(value: Any) -> str:
 SUITES: dict[str, tuple[str, ...]] = {
     "paper-ppo": ("ppo-c0.1", "ppo-c0.2", "ppo-c0.4", "ecppo-c0.1", "ecppo-c0.2", "laplace-ecppo-c0.2"),
     # The value-based agents on their bsuite / MinAtar defaults.
-    "value": ("dqn", "double-dqn", "bootdqn", "langevin-dqn", "lmcdqn", "eve"),
+    "value": ("dqn", "double-dqn", "bootdqn", "langevin-dqn", "lmcdqn", "eve", "bdqn", "smc-dqn"),
 }
 # The leaderboard's paper tier: the tasks whose paper budget is at most 200 PPO updates, the ones
 # a small CPU trains at the full protocol (the other eleven have 1220 updates, several MinAtar).
@@ -130,7 +130,7 @@ PAPER_SEEDS = 20
 # langevin-dqn (5 chains, batch 128), lmcdqn (as dqn) and eve (a Fisher pass per update): estimates
 # from their share of bootdqn's and dqn's work, not yet measured at 20 seeds.
 COST_WEIGHT = {"ppo": 1.0, "ecppo": 3.0, "laplace-ecppo": 3.0, "dqn": 15.0, "double-dqn": 15.0, "bootdqn": 150.0,
-               "langevin-dqn": 75.0, "lmcdqn": 15.0, "eve": 40.0}
+               "langevin-dqn": 75.0, "lmcdqn": 15.0, "eve": 40.0, "bdqn": 20.0, "smc-dqn": 150.0}
 
 
 @dataclasses.dataclass(frozen=True)

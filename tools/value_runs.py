@@ -17,7 +17,8 @@ import time
 
 SEEDS = [0, 1, 2, 3, 4]
 STEPS = 10 * 8192
-AGENTS = [("langevin-dqn", {}), ("lmcdqn", {}), ("eve", {}), ("bootdqn", {}), ("dqn", {})]
+AGENTS = [("langevin-dqn", {}), ("lmcdqn", {}), ("eve", {}), ("bootdqn", {}), ("dqn", {}), ("bdqn", {}),
+          ("smc-dqn", {})]
 POINT = ("langevin-dqn", {"variant": "point"})  # 10 gradient updates per env step: its cells come last
 TASKS = [("DeepSea-bsuite", {"size": 10}), ("DeepSea-bsuite", {"size": 20}), ("CartPole-v1", {})]
 

@@ -30,7 +30,7 @@ BEST_AGENT = "best agent in this table"
 # every agent of its baseline's family and paired with the one of the same settings (clip range).
 # A new agent family adds one line here.
 BASELINE_OF: dict[str, str] = {"ecppo": "ppo", "laplace-ecppo": "ppo", "bootdqn": "dqn", "langevin-dqn": "dqn",
-                               "lmcdqn": "dqn", "eve": "dqn"}
+                               "lmcdqn": "dqn", "eve": "dqn", "bdqn": "dqn", "smc-dqn": "dqn"}
 # Figure 5 is the paper's own pair: ECPPO c=0.2 relative to PPO c=0.2 (section 6, appendix B).
 FIGURE5 = ("ecppo-c0.2", "ppo-c0.2")
 BOOTSTRAP_SEED = 0
