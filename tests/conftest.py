@@ -1,3 +1,7 @@
+# ebo_bench first: under EBO_BENCH_REPRODUCIBLE=1 it sets torch's, MKL's and numpy's kernel
+# choices, which act only if torch and numpy load after it (ebo_bench.numerics).
+import ebo_bench  # noqa: F401, I001
+
 import pytest
 import torch
 
