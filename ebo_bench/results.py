@@ -272,6 +272,11 @@ class ResultsStore:
                 if version < SCHEMA_VERSION:
                     with self._sql("upgrade"):
                         _migrate(self.conn, version)
+                elif version == 4 and "owner" not in {r[1] for r in self.conn.execute("PRAGMA table_info(jobs)")}:
+                    # A schema-4 file from a development revision before the job lock: its columns
+                    # are added as for an older file (only the missing ones).
+                    with self._sql("upgrade"):
+                        _migrate(self.conn, 3)
             with self._sql("create"):
                 self.conn.execute("COMMIT")
         except BaseException:

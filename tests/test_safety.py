@@ -255,3 +255,15 @@ def test_recorded_episode_returns_are_every_finished_episode_in_order(tmp_path):
         returns = [float(r) for r in json.loads(extra)["episode_returns"].split(",")]
         assert len(returns) == count and count > 0
         assert sum(returns) / count == pytest.approx(mean, rel=1e-6)
+
+
+def test_a_schema_4_database_without_the_job_lock_column_gets_it(tmp_path):
+    """A schema-4 file written before ``jobs.owner`` existed (a development revision) is completed
+    on open, and jobs can be created in it."""
+    with ResultsStore(tmp_path / "db") as store:
+        small_train(store, updates=1)
+        store.conn.execute("ALTER TABLE jobs DROP COLUMN owner")
+    with ResultsStore(tmp_path / "db") as store:
+        assert "owner" in {r[1] for r in store.conn.execute("PRAGMA table_info(jobs)")}
+        result = small_train(store, updates=1, seeds=(5,))
+        assert result.status == "finished"
