@@ -11,7 +11,7 @@ bsuite's logging schedule, the 2^N + 100 deadline and the score. Each job is res
 the same command skips finished jobs, resumes interrupted ones and starts the rest.
 
 Runs do not stop once solved: every run trains its whole budget (bsuite's own runs do too), so a
-ladder costs ``sum_N N x episodes`` env steps per seed and agent (5.0M at bsuite's 21 sizes).
+ladder costs ``sum_N N x episodes`` env steps per seed and agent (6.3M at bsuite's 21 sizes).
 """
 
 from __future__ import annotations
