@@ -150,9 +150,8 @@ class EVE(DQN):
 def posterior_std_mean(posterior: DiagonalLaplace) -> Tensor:
     """The mean posterior std over every parameter, per seed ``[S]`` (the width N and sigma set)."""
     S = posterior.num_seeds
-    total = sum(std.reshape(S, -1).sum(1) for std in posterior.std())
-    count = sum(std[0].numel() for std in posterior.std())
-    return total / count
+    stds = posterior.std()  # once: it is a square root over every parameter, each update
+    return sum(std.reshape(S, -1).sum(1) for std in stds) / sum(std[0].numel() for std in stds)
 
 
 def default_config(name: str, task_id: str, config: Any = None) -> EVEConfig:
